@@ -1,0 +1,19 @@
+# The two commands of the tuna workspace (see README.md):
+#   make run    set up if needed, then swim the default gait in the simulator and record it
+#   make test   set up if needed, then run the whole test suite
+.PHONY: setup run test lint clean
+
+setup:
+	@bash scripts/setup.sh
+
+run: setup
+	@./tuna run
+
+test: setup
+	@scripts/with-env python -m pytest -c pytest.ini
+
+lint: setup
+	@scripts/with-env python -m flake8 src tests bench
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tuna_bringup</name>
+  <version>0.1.0</version>
+  <description>Launcher, MCAP recorder, replay and run reports of the tuna graph.</description>
+  <maintainer email="tuna@example.com">tuna maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>tuna_msgs</exec_depend>
+  <exec_depend>tuna_common</exec_depend>
+  <exec_depend>tuna_cpg</exec_depend>
+  <exec_depend>tuna_joint_control</exec_depend>
+  <exec_depend>tuna_sim</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,51 @@
+"""Names of the tuna graph: namespace, topics, frames, joints (the contract is docs/interfaces.md).
+
+Topic names are relative so that a namespace (default ``/tuna``) puts a whole fish under one
+prefix; ``/clock`` and ``/diagnostics`` are the standard absolute ones.
+"""
+
+DEFAULT_NAMESPACE = '/tuna'
+N_JOINTS_DEFAULT = 3
+
+GAIT_COMMAND = 'gait_command'
+JOINT_STATES = 'joint_states'
+IMU = 'imu'
+ODOM = 'odom'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+
+FRAME_ODOM = 'odom'
+FRAME_BASE = 'base_link'
+FRAME_IMU = 'imu_link'
+
+DRIVE_MODES = ('cruise', 'burst')  # index = tuna_msgs/GaitCommand DRIVE_* value
+
+
+def joint_name(i: int) -> str:
+    """Name of joint i (1-based, from the head backwards) in sensor_msgs/JointState."""
+    return f'joint{i}'
+
+
+def joint_reference(i: int) -> str:
+    return f'joint{i}/reference'
+
+
+def coil_command(i: int) -> str:
+    return f'joint{i}/coil_command'
+
+
+def swing_estimate(i: int) -> str:
+    return f'joint{i}/swing_estimate'
+
+
+def drive_mode_code(mode: str) -> int:
+    """'cruise' -> 0, 'burst' -> 1 (tuna_msgs/GaitCommand.DRIVE_*)."""
+    if mode not in DRIVE_MODES:
+        raise ValueError(f'drive mode must be one of {DRIVE_MODES}, got {mode!r}')
+    return DRIVE_MODES.index(mode)
+
+
+def drive_mode_name(code: int) -> str:
+    if not 0 <= code < len(DRIVE_MODES):
+        raise ValueError(f'drive mode code must be 0 (cruise) or 1 (burst), got {code}')
+    return DRIVE_MODES[code]
