@@ -14,3 +14,10 @@ export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # Keep discovery on this machine unless the user asks otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export PYTHONUNBUFFERED=1
+# TUNA_DEV=1: import the packages from src/ (edits take effect without a rebuild).
+if [ "${TUNA_DEV:-0}" = 1 ]; then
+  for _p in "$TUNA_ROOT"/src/tuna_*/; do
+    [ -f "$_p/setup.py" ] && PYTHONPATH="$_p:$PYTHONPATH"
+  done
+  export PYTHONPATH
+fi
