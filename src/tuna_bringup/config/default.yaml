@@ -1,0 +1,32 @@
+# Default run of `tuna run` (every key can be overridden by --config FILE and by flags).
+# Units: SI and radians.
+name: ''              # run folder under runs/; empty: a time stamp
+runs_dir: runs
+duration: 10.0        # s of simulated time
+seed: 0
+namespace: /tuna
+domain_id: null       # ROS_DOMAIN_ID of the run; null: the environment's (or 0)
+backend: sim          # sim | hbridge
+port: /dev/ttyUSB0    # serial device of the hbridge backend
+
+gait:                 # the paper's Fig. 17 gait
+  frequency: 3.0      # Hz
+  phase_lag_pi: 0.3   # phase lag between neighbouring joints, in units of pi rad
+  amplitudes: [0.26, 0.26, 0.12]   # rad
+  offsets: [0.0, 0.0, 0.0]         # rad
+  drive_mode: cruise  # cruise (one coil per joint) | burst (both coils)
+
+sim:
+  joints: em          # em (coil-driven joints) | ideal (joints follow the CPG exactly)
+  env: water          # water | air-pivot
+  bus_voltage: 13.5   # V
+  timing: lockstep    # lockstep (as fast as the graph allows, deterministic) | realtime
+  control_rate: 100.0 # Hz: joint states, references and coil commands
+  dt: 0.001           # s, integration step
+
+controller:
+  mode: open_loop     # open_loop | closed_loop
+  estimator: fast     # fast | paper
+
+cpg:
+  convergence_time: 0.5   # s

@@ -1,0 +1,348 @@
+"""`tuna run`: starts the graph as real ROS 2 processes, runs it, stops it, summarises.
+
+Every node runs in its own process with its log in runs/<name>/logs/. The launcher itself is an
+rclpy node: it publishes the gait command, waits until every expected publisher and subscriber
+of the graph has matched, starts the simulator's clock, follows /clock until the run's duration
+of simulated time has passed, then stops the nodes (the recorder last) and summarises the
+recording.
+"""
+
+from dataclasses import dataclass
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional, Tuple
+
+import yaml
+
+from . import config as config_mod
+
+WAIT_GRAPH_S = 60.0     # wall time allowed for the graph to come up
+STOP_GRACE_S = 10.0     # wall time a node gets to exit after SIGINT
+
+
+class RunFailed(Exception):
+    pass
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    package: str
+    executable: str
+    params: Dict
+
+
+def executable_path(package: str, executable: str) -> str:
+    from ament_index_python.packages import get_package_prefix
+    path = os.path.join(get_package_prefix(package), 'lib', package, executable)
+    if not os.access(path, os.X_OK):
+        raise RunFailed(f'executable {executable} of {package} not found at {path}')
+    return path
+
+
+def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
+    """The processes of a run and their parameters."""
+    n = config_mod.n_joints(cfg)
+    g, s, c = cfg['gait'], cfg['sim'], cfg['controller']
+    sim_time = {'use_sim_time': True}
+    gait = {'frequency': float(g['frequency']), 'phase_lag': float(g['phase_lag_pi']) * math.pi,
+            'amplitudes': [float(a) for a in g['amplitudes']],
+            'offsets': [float(o) for o in g['offsets']], 'drive_mode': g['drive_mode']}
+    nodes = []
+    if cfg['backend'] == 'sim':
+        nodes.append(NodeSpec('sim', 'tuna_sim', 'sim', {
+            'n_joints': n, 'joints': s['joints'], 'env': s['env'],
+            'bus_voltage': float(s['bus_voltage']), 'timing': s['timing'],
+            'control_rate': float(s['control_rate']), 'dt': float(s['dt']),
+            'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False}))
+    else:
+        raise RunFailed('backend hbridge is not available yet: the H-bridge bridge and the '
+                        'board emulator are still to be built (issue 5)')
+    nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
+        sim_time, n_joints=n, rate=float(s['control_rate']),
+        convergence_time=float(cfg['cpg']['convergence_time']), **gait)))
+    for i in range(1, n + 1):
+        nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
+                              dict(sim_time, joint_index=i, mode=c['mode'],
+                                   estimator=c['estimator'],
+                                   bus_voltage=float(s['bus_voltage']))))
+    nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
+                          dict(sim_time, output=mcap_path)))
+    return nodes
+
+
+def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
+    """topic (relative to the namespace, or absolute) -> (publisher nodes, subscriber nodes)."""
+    n = config_mod.n_joints(cfg)
+    ctrls = {f'joint{i}_controller' for i in range(1, n + 1)}
+    rec = {'recorder'}
+    ideal = cfg['sim']['joints'] == 'ideal'
+    g = {
+        '/clock': ({'sim'}, {'cpg'} | ctrls | rec | {'launcher'}),
+        'joint_states': ({'sim'}, ctrls | rec),
+        'imu': ({'sim'}, rec),
+        'odom': ({'sim'}, rec | {'launcher'}),
+        'gait_command': ({'launcher'}, {'cpg'} | rec),
+    }
+    for i in range(1, n + 1):
+        g[f'joint{i}/reference'] = ({'cpg'}, {f'joint{i}_controller'} | rec
+                                    | ({'sim'} if ideal else set()))
+        g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'}, {'sim'} | rec)
+        g[f'joint{i}/swing_estimate'] = ({f'joint{i}_controller'}, rec)
+    return g
+
+
+def write_params_file(path: str, namespace: str, nodes: List[NodeSpec]) -> None:
+    doc = {}
+    for spec in nodes:
+        doc[f'{namespace}/{spec.name}'] = {'ros__parameters': spec.params}
+    with open(path, 'w', encoding='utf-8') as f:
+        yaml.safe_dump(doc, f, sort_keys=False)
+
+
+class Run:
+    """One run: processes, the launcher node, the monitoring loop."""
+
+    def __init__(self, cfg: Dict, run_dir: str, status: bool = True) -> None:
+        self.cfg = cfg
+        self.run_dir = run_dir
+        self.status = status
+        self.ns = cfg['namespace']
+        self.name = os.path.basename(run_dir)
+        self.mcap = os.path.join(run_dir, f'{self.name}.mcap')
+        self.logs = os.path.join(run_dir, 'logs')
+        self.procs: Dict[str, subprocess.Popen] = {}
+        self.log_files = {}
+        self.sim_time = 0.0
+        self.speed = 0.0
+        self.msg_rate = 0
+        self.interrupted = False
+
+    # ------------------------------------------------------------------ processes
+    def start_processes(self, env: Dict[str, str]) -> None:
+        os.makedirs(self.logs, exist_ok=True)
+        nodes = graph_nodes(self.cfg, self.mcap)
+        params = os.path.join(self.run_dir, 'params.yaml')
+        write_params_file(params, self.ns, nodes)
+        for spec in nodes:
+            exe = executable_path(spec.package, spec.executable)
+            log_path = os.path.join(self.logs, f'{spec.name}.log')
+            log = open(log_path, 'w', encoding='utf-8')
+            self.log_files[spec.name] = log_path
+            cmd = [exe, '--ros-args', '-r', f'__ns:={self.ns}', '-r', f'__node:={spec.name}',
+                   '--params-file', params]
+            # Own process group: a Ctrl-C in the terminal reaches the launcher only, which
+            # then stops the nodes in order.
+            self.procs[spec.name] = subprocess.Popen(
+                cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+            log.close()
+
+    def check_processes(self) -> None:
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None:
+                raise RunFailed(f'node {name} exited with code {code} during the run; '
+                                f'log: {self.log_files[name]}\n{self._tail(name)}')
+
+    def _tail(self, name: str, lines: int = 15) -> str:
+        try:
+            with open(self.log_files[name], encoding='utf-8', errors='replace') as f:
+                text = f.read().splitlines()[-lines:]
+        except OSError:
+            return ''
+        return '\n'.join('    | ' + t for t in text)
+
+    def stop_processes(self) -> Dict[str, Optional[int]]:
+        """SIGINT every node but the recorder, then the recorder; SIGKILL what hangs."""
+        codes: Dict[str, Optional[int]] = {}
+        order = [n for n in self.procs if n != 'recorder'] + (
+            ['recorder'] if 'recorder' in self.procs else [])
+        groups = [[n for n in order if n != 'recorder'], ['recorder']]
+        for group in groups:
+            for name in group:
+                p = self.procs.get(name)
+                if p is not None and p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + STOP_GRACE_S
+            for name in group:
+                p = self.procs.get(name)
+                if p is None:
+                    continue
+                try:
+                    codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    codes[name] = p.wait()
+                    print(f'warning: node {name} did not stop within {STOP_GRACE_S} s and was '
+                          'killed', file=sys.stderr)
+        return codes
+
+    # ------------------------------------------------------------------ the run
+    def execute(self) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        from std_srvs.srv import Trigger
+        from tuna_common import names, qos
+        from tuna_msgs.msg import GaitCommand
+
+        rclpy.init(args=['--ros-args', '-r', f'__ns:={self.ns}'])
+        node = Node('launcher')
+        try:
+            g = self.cfg['gait']
+            gp = node.create_publisher(GaitCommand, names.GAIT_COMMAND, qos.LATCHED)
+            msg = GaitCommand(frequency=float(g['frequency']),
+                              phase_lag=float(g['phase_lag_pi']) * math.pi,
+                              amplitude=[float(a) for a in g['amplitudes']],
+                              offset=[float(o) for o in g['offsets']],
+                              drive_mode=names.drive_mode_code(g['drive_mode']))
+            gp.publish(msg)
+
+            def on_clock(m):
+                self.sim_time = m.clock.sec + m.clock.nanosec * 1e-9
+
+            def on_odom(m):
+                self.speed = m.twist.twist.linear.x
+
+            def on_diag(m):
+                for st in m.status:
+                    if st.name == 'recorder':
+                        for kv in st.values:
+                            if kv.key == 'messages_per_second':
+                                self.msg_rate = int(kv.value)
+
+            node.create_subscription(Clock, names.CLOCK, on_clock, qos.STREAM)
+            node.create_subscription(Odometry, names.ODOM, on_odom, qos.STREAM)
+            node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.STATUS)
+            start = node.create_client(Trigger, 'sim/start')
+
+            self._wait_for_graph(node, rclpy)
+            if not start.wait_for_service(timeout_sec=10.0):
+                raise RunFailed('the simulator offers no start service')
+            fut = start.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+            if not fut.done() or not fut.result().success:
+                raise RunFailed('the simulator refused to start: '
+                                + (fut.result().message if fut.done() else 'no answer'))
+            self._follow(node, rclpy)
+            # Let the last samples reach the recorder before the nodes go.
+            t_end = time.monotonic() + 0.3
+            while time.monotonic() < t_end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+        except KeyboardInterrupt:
+            self.interrupted = True
+            print('\ninterrupted: stopping the graph', file=sys.stderr)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+
+    def _wait_for_graph(self, node, rclpy) -> None:
+        expected = expected_graph(self.cfg)
+        deadline = time.monotonic() + WAIT_GRAPH_S
+        missing: List[str] = []
+        while time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            self.check_processes()
+            missing = []
+            for topic, (pubs, subs) in expected.items():
+                full = topic if topic.startswith('/') else f'{self.ns}/{topic}'
+                have_p = {i.node_name for i in node.get_publishers_info_by_topic(full)}
+                have_s = {i.node_name for i in node.get_subscriptions_info_by_topic(full)}
+                for p in pubs - have_p:
+                    missing.append(f'{p} publishing {full}')
+                for s in subs - have_s:
+                    missing.append(f'{s} subscribing {full}')
+            if not missing:
+                return
+        raise RunFailed(f'the graph did not come up within {WAIT_GRAPH_S} s; missing: '
+                        + ', '.join(missing[:8]) + (' ...' if len(missing) > 8 else ''))
+
+    def _follow(self, node, rclpy) -> None:
+        duration = float(self.cfg['duration'])
+        period = 1.0 / float(self.cfg['sim']['control_rate'])
+        last_print = 0.0
+        tty = self.status and sys.stderr.isatty()
+        last_progress = (time.monotonic(), self.sim_time)
+        while self.sim_time < duration - 0.5 * period:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            self.check_processes()
+            now = time.monotonic()
+            if self.sim_time != last_progress[1]:
+                last_progress = (now, self.sim_time)
+            elif now - last_progress[0] > 30.0:
+                raise RunFailed(f'simulated time stalled at {self.sim_time:.3f} s for 30 s')
+            if self.status and now - last_print > (0.2 if tty else 2.0):
+                last_print = now
+                line = (f't = {self.sim_time:6.2f} / {duration:.2f} s   speed '
+                        f'{self.speed:+.3f} m/s   {self.msg_rate:5d} msg/s')
+                if tty:
+                    sys.stderr.write('\r' + line + '   ')
+                else:
+                    sys.stderr.write(line + '\n')
+                sys.stderr.flush()
+        if tty:
+            sys.stderr.write('\n')
+
+
+def run_env(cfg: Dict) -> Dict[str, str]:
+    env = dict(os.environ)
+    if cfg.get('domain_id') is not None:
+        env['ROS_DOMAIN_ID'] = str(cfg['domain_id'])
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def launch(cfg: Dict, status: bool = True) -> int:
+    """Run the graph for cfg; print and save the summary. Returns the exit code."""
+    from .summary import format_summary, summarize
+    name = cfg['name'] or time.strftime('%Y%m%d-%H%M%S')
+    cfg = dict(cfg, name=name)
+    run_dir = os.path.abspath(os.path.join(cfg['runs_dir'], name))
+    if os.path.exists(os.path.join(run_dir, f'{name}.mcap')):
+        print(f'error: run folder {run_dir} already holds a recording; choose another --name',
+              file=sys.stderr)
+        return 1
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, 'config.yaml'), 'w', encoding='utf-8') as f:
+        yaml.safe_dump(cfg, f, sort_keys=False)
+    env = run_env(cfg)
+    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+                       if k in env})
+    run = Run(cfg, run_dir, status=status)
+    code = 0
+    wall0 = time.monotonic()
+    try:
+        run.start_processes(env)
+        run.execute()
+    except RunFailed as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        codes = run.stop_processes()
+    wall = time.monotonic() - wall0
+    if code == 0 and codes.get('recorder') not in (0, None):
+        print(f'error: the recorder exited with code {codes["recorder"]}; log: '
+              f'{run.log_files.get("recorder")}', file=sys.stderr)
+        code = 1
+    if os.path.exists(run.mcap):
+        try:
+            s = summarize(run.mcap, cfg)
+            s['wall_time_s'] = wall
+            s['interrupted'] = run.interrupted
+            text = format_summary(s, run_dir) + f'\nwall time {wall:.1f} s'
+            print(text)
+            with open(os.path.join(run_dir, 'summary.txt'), 'w', encoding='utf-8') as f:
+                f.write(text + '\n')
+            with open(os.path.join(run_dir, 'summary.yaml'), 'w', encoding='utf-8') as f:
+                yaml.safe_dump(s, f, sort_keys=False)
+        except Exception as exc:  # noqa: B902 - a summary failure must not hide the run
+            print(f'error: could not summarise {run.mcap}: {exc}', file=sys.stderr)
+            code = code or 1
+    return 130 if run.interrupted and code == 0 else code

@@ -1,0 +1,279 @@
+"""Physical parameters of the simulated robot tuna (SI units, radians).
+
+Sources
+-------
+* Segment masses, lengths and drag reference areas: Table I of Wang et al., "Design and dynamic
+  simulation of a bionic tuna fish driven by electromagnetic joints", Robotica 2021 (the paper).
+* Drag coefficients C_D = 0.3 (axial) and C_F = 1.5 (lateral): project choice for a streamlined
+  body at high Reynolds number (the paper gives no values).
+* Heights and widths of the segments: project estimates from the paper's body envelope
+  (450 x 120 x 60 mm, elliptic section with width:height = 2, narrowing to a caudal peduncle).
+* Electromagnetic joint values: project choice, sized so that a PD voltage servo on a 13.5 V bus
+  reaches the Fig. 17 gait amplitudes at 1-3 Hz in water and falls short at 4-5 Hz
+  (see :class:`EMJointParams`).
+
+All lengths in m, masses in kg, areas in m^2, angles in rad, voltages in V, currents in A.
+"""
+
+from dataclasses import dataclass, field, replace
+import math
+from typing import Tuple
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One rigid segment of the planar chain.
+
+    mass m (kg), length l along the spine (m), reference areas s_lateral = Sy and
+    s_axial = Sx (m^2) used by the quadratic drag law, height h (m, vertical extent, sets the
+    lateral added mass) and width w (m, horizontal extent, sets the in-plane inertia).
+    Mass is uniform, so the centre of mass is at l/2 and the yaw inertia of the rectangular
+    lamina is I = m (l^2 + w^2) / 12.
+    """
+
+    name: str
+    mass: float
+    length: float
+    s_lateral: float
+    s_axial: float
+    height: float
+    width: float
+
+    @property
+    def inertia(self) -> float:
+        """Yaw moment of inertia about the segment centre, I = m (l^2 + w^2) / 12 (kg m^2)."""
+        return self.mass * (self.length ** 2 + self.width ** 2) / 12.0
+
+
+def _table_one() -> Tuple[Segment, ...]:
+    # Table I of the paper; height/width are project estimates (see module docstring).
+    # The fin "height" is its span (area / chord = 0.00346 / 0.046 ~ 0.075 m).
+    return (
+        Segment('head', 0.44, 0.214, 0.018148, 0.009129, 0.050, 0.120),
+        Segment('link1', 0.20, 0.050, 0.005932, 0.003288, 0.055, 0.110),
+        Segment('link2', 0.20, 0.047, 0.003038, 0.002515, 0.045, 0.090),
+        Segment('link3', 0.20, 0.085, 0.003050, 0.001935, 0.030, 0.060),
+        Segment('caudal_fin', 0.05, 0.046, 0.003460, 0.000186, 0.075, 0.005),
+    )
+
+
+def split_links(links: Tuple[Segment, ...], n: int) -> Tuple[Segment, ...]:
+    """Resample the tail links into ``n`` equal-length links.
+
+    Mass, Sy and Sx are treated as piecewise-constant densities per unit length and
+    integrated over each new link, so totals are preserved. The new height is the
+    length-weighted RMS height (lateral added mass scales with h^2) and the new width the
+    length-weighted mean width.
+    """
+    if n < 1:
+        raise ValueError('need at least one joint')
+    if n == len(links):
+        return tuple(links)
+    edges = [0.0]
+    for seg in links:
+        edges.append(edges[-1] + seg.length)
+    total = edges[-1]
+    out = []
+    for k in range(n):
+        a, b = total * k / n, total * (k + 1) / n
+        acc = [0.0, 0.0, 0.0, 0.0, 0.0]
+        for j, seg in enumerate(links):
+            lo, hi = max(a, edges[j]), min(b, edges[j + 1])
+            if hi <= lo:
+                continue
+            frac = (hi - lo) / seg.length
+            acc[0] += seg.mass * frac
+            acc[1] += seg.s_lateral * frac
+            acc[2] += seg.s_axial * frac
+            acc[3] += seg.height ** 2 * (hi - lo)
+            acc[4] += seg.width * (hi - lo)
+        length = b - a
+        out.append(Segment('link%d' % (k + 1), acc[0], length, acc[1], acc[2],
+                           math.sqrt(acc[3] / length), acc[4] / length))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Segment table: head, tail links (one per joint) and the caudal fin (rigid on the last link).
+
+    ``n_joints`` other than the three links of Table I splits the tail section (links 1-3,
+    0.182 m, 0.6 kg) into ``n_joints`` equal-length links with :func:`split_links`.
+    """
+
+    head: Segment = field(default_factory=lambda: _table_one()[0])
+    links: Tuple[Segment, ...] = field(default_factory=lambda: _table_one()[1:4])
+    fin: Segment = field(default_factory=lambda: _table_one()[4])
+    n_joints: int = 3
+
+    def tail_links(self) -> Tuple[Segment, ...]:
+        """Links after resampling to ``n_joints``."""
+        return split_links(self.links, self.n_joints)
+
+    def segments(self) -> Tuple[Segment, ...]:
+        """All bodies in chain order: head, links 1..n, fin."""
+        return (self.head,) + self.tail_links() + (self.fin,)
+
+
+@dataclass(frozen=True)
+class FluidParams:
+    """Still-water forces.
+
+    * Quadratic drag at each segment centre, in the segment frame:
+      f_x = -1/2 rho C_D S_x v_x |v_x|,  f_y = -1/2 rho C_F S_y v_y |v_y|  (N).
+      Applied to the head and links; the fin uses :class:`FinParams` instead unless
+      ``fin_segment_drag``.
+    * Added mass (strip theory, elliptic section of height h moving sideways):
+      m_ay = k_lateral * rho * pi * (h/2)^2 * l (kg), yaw added inertia I_a = m_ay l^2 / 12,
+      axial added mass m_ax = k_axial * m (a slender body accelerating end-on moves little
+      water; ~0.1 of the displaced mass for a 4:1 spheroid). For the fin, h is the span and
+      there is no axial added mass (thin plate edge-on).
+    ``enabled = False`` removes every fluid force (used by the conservation tests).
+    """
+
+    enabled: bool = True
+    rho: float = 1000.0
+    cd_axial: float = 0.3
+    cf_lateral: float = 1.5
+    added_mass: bool = True
+    k_lateral: float = 1.0
+    k_axial: float = 0.1
+    fin_segment_drag: bool = False
+
+
+@dataclass(frozen=True)
+class FinParams:
+    """Lunate caudal fin as a lifting surface.
+
+    With fin-point velocity v (speed U) and angle of attack alpha = atan2(v_y, v_x) in the fin
+    frame:
+      lift  L = 1/2 rho A U^2 C_L(alpha), perpendicular to v,  C_L = k_lift sin(2 alpha)
+      drag  D = 1/2 rho A U^2 C_D(alpha), opposite to v,       C_D = c_d0 + k_drag (1 - cos 2 alpha)
+    acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
+    the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
+
+    ``k_lift`` default 0.55 (flat-plate theory would give ~1, Section 6 of the reference used 1.5):
+    calibrated with the ideal-joint Fig. 17 gait (3 Hz, 0.3 pi, 0.26/0.26/0.12 rad) to
+    about the paper's simulated 0.16 m/s; a low-aspect-ratio lunate fin in its own and the
+    body's wake loses much of the 2-D lift, which this single factor absorbs.
+    """
+
+    area: float = 0.00346
+    k_lift: float = 0.95
+    c_d0: float = 0.05
+    k_drag: float = 0.6
+    force_point: float = 0.25
+
+
+@dataclass(frozen=True)
+class EMJointParams:
+    """Electromagnetic joint (coil swinging between NdFeB tiles) driven by an H-bridge.
+
+    Electrics per joint, with bridge current i (A):
+      L_eq di/dt = V - R_eq i - k_e(theta) thetadot,   |V| <= v_bus
+      tau = k_t(theta) i,   k_e = k_t   (power-conserving transducer)
+      k_t(theta) = mode_k * k0 * (1 + k1 * min(|theta|, theta_sat) / theta_ref)
+    The torque constant rises with deflection as in the paper's Maxwell study (the coil
+    nearer a magnet sees a stronger field; 240-340 mT over the gap gives ~+40 % at
+    theta_ref = 10 deg, so k1 = 0.4); it is held constant beyond theta_sat (no data there).
+
+    Drive modes (lumped to one equivalent coil seen by the bridge):
+      cruise: one coil, R_eq = R, L_eq = L, mode_k = 1, current limit i_max.
+      burst: both coils wired in parallel on the bridge; the second coil sits farther from
+        the magnets and has 0.6 of the first coil's constant (burst_coil2 = 0.6). Each coil
+        carries i/2, so R_eq = R/2, L_eq = L/2, mode_k = (1 + 0.6)/2 = 0.8 per bridge amp
+        and the bridge current limit is 2 i_max: at equal voltage (or at the limit) the
+        torque is 1.6x cruise, at 0.8x the torque per amp (less efficient).
+
+    Values: R = 1.2 ohm and L = 6 mH (tau_e = 5 ms, a few hundred turns of ~0.5 mm wire),
+    k0 = 0.08 N m/A, i_max = 10 A (the Maxwell study's range). Stall torque at 13.5 V is
+    ~0.9 N m, enough for the Fig. 17 amplitudes at 3 Hz in water; the inertial torque grows
+    as f^2 and L di/dt as f^3, so at 4-5 Hz the bridge saturates and amplitudes shrink.
+
+    Mechanics: viscous friction b (N m s/rad), Coulomb friction tau_c smoothed with
+    tanh(thetadot / w_coulomb), hard stops at +-theta_stop as a one-sided spring-damper
+    (k_stop N m/rad, c_stop N m s/rad, active only while penetrating).
+    """
+
+    resistance: float = 1.2
+    inductance: float = 0.006
+    k0: float = 0.08
+    k1: float = 0.4
+    theta_ref: float = math.radians(10.0)
+    theta_sat: float = math.radians(20.0)
+    burst_coil2: float = 0.6
+    i_max: float = 10.0
+    v_bus: float = 13.5
+    viscous: float = 0.002
+    coulomb: float = 0.005
+    w_coulomb: float = 0.05
+    theta_stop: float = 0.6
+    k_stop: float = 100.0
+    c_stop: float = 0.2
+    current_limit_tau: float = 0.001
+
+    def mode_constants(self, mode: str) -> Tuple[float, float, float, float]:
+        """(R_eq, L_eq, mode_k, bridge current limit) for drive mode 'cruise' or 'burst'."""
+        if mode == 'cruise':
+            return self.resistance, self.inductance, 1.0, self.i_max
+        if mode == 'burst':
+            return (0.5 * self.resistance, 0.5 * self.inductance,
+                    0.5 * (1.0 + self.burst_coil2), 2.0 * self.i_max)
+        raise ValueError("drive_mode must be 'cruise' or 'burst', got %r" % (mode,))
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Sensor models.
+
+    Hall angle sensor: ``hall_bits`` over 2 pi (12 bit -> 1.53 mrad steps) after additive
+    Gaussian noise of std ``hall_noise`` (rad).
+    MPU6050-like IMU at ``imu_offset`` (m, head frame from the head centre of mass):
+    gyro z (rad/s) and accelerometer x/y specific force (m/s^2, base_link), each reading =
+    truth + constant bias + N(0, std^2). Defaults are of the order of the MPU6050 data sheet
+    at 100 Hz bandwidth (gyro 0.005 dps/sqrt(Hz) -> ~1e-3 rad/s; accel 400 ug/sqrt(Hz)
+    -> ~0.04 m/s^2); biases are typical post-calibration residuals.
+    """
+
+    hall_bits: int = 12
+    hall_noise: float = 0.002
+    gyro_noise: float = 0.001
+    gyro_bias: float = 0.002
+    accel_noise: float = 0.04
+    accel_bias: Tuple[float, float] = (0.05, -0.03)
+    imu_offset: Tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class PivotParams:
+    """Air test stand: the fish turns on a vertical pivot at its straight-body centre of gravity.
+
+    ``damping`` is the pivot bearing's viscous friction (N m s/rad) on the head heading.
+    """
+
+    damping: float = 0.0
+
+
+@dataclass(frozen=True)
+class FishParams:
+    """All parameters of the simulated robot."""
+
+    body: BodyParams = field(default_factory=BodyParams)
+    fluid: FluidParams = field(default_factory=FluidParams)
+    fin: FinParams = field(default_factory=FinParams)
+    joint: EMJointParams = field(default_factory=EMJointParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    pivot: PivotParams = field(default_factory=PivotParams)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of actuated joints."""
+        return self.body.n_joints
+
+    def with_n_joints(self, n: int) -> 'FishParams':
+        """Copy with the tail split into ``n`` links."""
+        return replace(self, body=replace(self.body, n_joints=n))
+
+    def without_fluid(self) -> 'FishParams':
+        """Copy with every fluid force switched off."""
+        return replace(self, fluid=replace(self.fluid, enabled=False))

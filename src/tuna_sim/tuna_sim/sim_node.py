@@ -1,0 +1,232 @@
+"""Simulator node: the thin ROS adapter of tuna_sim.simulator.FishSimulator.
+
+It owns time: it publishes /clock, and stamps every joint state, IMU sample and odometry with
+the step they belong to. Timing modes:
+
+- lockstep: after step k has been published, the simulator waits until it holds the inputs of
+  step k from every joint (coil commands; with ideal joints, the CPG references) and only then
+  integrates one control period. Delivery order cannot change a result: the run is
+  deterministic and as fast as the graph allows.
+- realtime: a wall-clock timer steps once per control period with the latest inputs.
+
+The run starts when the `sim/start` service is called (or at once with autostart) and stops
+advancing at `duration` (0: never).
+"""
+
+import dataclasses
+import math
+from typing import Dict, List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+from tuna_common import names, qos
+from tuna_common.node_main import run
+from tuna_common.params import declare
+from tuna_msgs.msg import CoilCommand, JointReference
+
+from .params import FishParams
+from .simulator import FishSimulator
+
+GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
+
+
+class SimNode(Node):
+
+    def __init__(self) -> None:
+        super().__init__('sim')
+        self.n = declare(self, 'n_joints', 3, 'number of joints', 3, 3, read_only=True)
+        self.joint_mode = declare(self, 'joints', 'em',
+                                  'em: coil-driven joints; ideal: joints follow the CPG',
+                                  choices=('em', 'ideal'), read_only=True)
+        env = declare(self, 'env', 'water', 'water, or air-pivot (in air on a pivot at the CG)',
+                      choices=('water', 'air-pivot'), read_only=True)
+        self.bus_voltage = declare(self, 'bus_voltage', 13.5, 'H-bridge supply voltage',
+                                   1.0, 48.0, unit='V', read_only=True)
+        self.timing = declare(self, 'timing', 'lockstep', 'lockstep or realtime',
+                              choices=('lockstep', 'realtime'), read_only=True)
+        rate = declare(self, 'control_rate', 100.0, 'rate of steps, states and /clock',
+                       10.0, 1000.0, unit='Hz', read_only=True)
+        dt = declare(self, 'dt', 0.001, 'integration step', 1e-5, 0.01, unit='s',
+                     read_only=True)
+        self.duration = declare(self, 'duration', 0.0,
+                                'simulated time after which the simulator stops; 0: never',
+                                0.0, 1e6, unit='s', read_only=True)
+        seed = declare(self, 'seed', 0, 'seed of the sensor noise', 0, 2 ** 31 - 1,
+                       read_only=True)
+        autostart = declare(self, 'autostart', True,
+                            'start at once (else wait for the sim/start service)',
+                            read_only=True)
+        self.period_ns = int(round(1e9 / rate))
+        steps = self.period_ns * 1e-9 / dt
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError('dt must divide the control period 1/control_rate')
+        base = FishParams()
+        params = dataclasses.replace(
+            base, joint=dataclasses.replace(base.joint, v_bus=float(self.bus_voltage)))
+        self.sim = FishSimulator(params, joints=self.joint_mode, env=env, seed=seed, dt=dt)
+        self.k = 0
+        self.running = False
+        self.finished = False
+        self.inputs: Dict[int, Dict[int, object]] = {}
+        self.latest: Dict[int, object] = {}
+        self.drive_mode = 'cruise'
+        self.names = [names.joint_name(i) for i in range(1, self.n + 1)]
+
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.STREAM)
+        self.js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
+        self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
+        self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
+        for i in range(1, self.n + 1):
+            if self.joint_mode == 'ideal':
+                self.create_subscription(JointReference, names.joint_reference(i),
+                                         lambda m, j=i: self._on_input(j, m), qos.STREAM)
+            else:
+                self.create_subscription(CoilCommand, names.coil_command(i),
+                                         lambda m, j=i: self._on_input(j, m), qos.STREAM)
+        self.create_service(Trigger, 'sim/start', self._on_start)
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        if self.timing == 'realtime':
+            self.create_timer(self.period_ns * 1e-9, self._on_realtime_tick, clock=wall)
+        self.create_timer(1.0, self._publish_status, clock=wall)
+        if autostart:
+            self._start()
+
+    # ------------------------------------------------------------------ control of the run
+    def _on_start(self, request, response):
+        if self.running or self.finished:
+            response.success = False
+            response.message = 'already started'
+            return response
+        self._start()
+        response.success = True
+        response.message = f'started ({self.timing})'
+        return response
+
+    def _start(self) -> None:
+        self.running = True
+        self._publish_state()
+        self.get_logger().info(f'simulation started: {self.timing}, joints {self.joint_mode}')
+
+    def _t_ns(self) -> int:
+        return self.k * self.period_ns
+
+    def _on_input(self, joint: int, msg) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.latest[joint] = msg
+        if self.timing != 'lockstep' or not self.running:
+            return
+        if stamp < self._t_ns():
+            return  # an answer to a step already taken
+        self.inputs.setdefault(stamp, {})[joint] = msg
+        self._try_lockstep()
+
+    def _try_lockstep(self) -> None:
+        while self.running and not self.finished:
+            got = self.inputs.get(self._t_ns())
+            if got is None or len(got) < self.n:
+                return
+            del self.inputs[self._t_ns()]
+            self._advance([got[j] for j in range(1, self.n + 1)])
+
+    def _on_realtime_tick(self) -> None:
+        if not self.running or self.finished:
+            return
+        self._advance([self.latest.get(j) for j in range(1, self.n + 1)])
+
+    # ------------------------------------------------------------------ stepping
+    def _advance(self, inputs: List[Optional[object]]) -> None:
+        h = self.period_ns * 1e-9
+        if self.joint_mode == 'ideal':
+            self.sim.step(h, prescribed=self._prescription(inputs))
+        else:
+            volts = np.array([0.0 if m is None or not m.enable or not math.isfinite(m.voltage)
+                              else m.voltage for m in inputs])
+            modes = [m.drive_mode for m in inputs if m is not None]
+            mode = names.drive_mode_name(max(modes)) if modes else 'cruise'
+            self.sim.step(h, voltages=volts, drive_mode=mode)
+        self.k += 1
+        self._publish_state()
+        if self.duration > 0 and self._t_ns() >= int(round(self.duration * 1e9)):
+            self.finished = True
+            self.running = False
+            self.get_logger().info(f'reached the end of the run at t = {self._t_ns() / 1e9} s')
+
+    def _prescription(self, refs: List[Optional[JointReference]]):
+        """Joint trajectories over the next period from the references' swing parameters."""
+        t0 = self.sim.t
+        valid = [r is not None for r in refs]
+        off = np.array([r.offset if r else 0.0 for r in refs])
+        amp = np.array([r.amplitude if r else 0.0 for r in refs])
+        ph = np.array([r.phase if r else 0.0 for r in refs])
+        w = np.array([2.0 * math.pi * r.frequency if r else 0.0 for r in refs])
+        if not all(valid):
+            self.get_logger().warn('ideal joints without a reference: holding straight',
+                                   throttle_duration_sec=5.0)
+
+        def f(t: float):
+            a = ph + w * (t - t0)
+            s, c = np.sin(a), np.cos(a)
+            return off + amp * s, amp * w * c, -amp * w * w * s
+
+        return f
+
+    def _publish_state(self) -> None:
+        t_ns = self._t_ns()
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = sec, nsec
+        self.clock_pub.publish(c)
+        r = self.sim.read_sensors()
+        js = JointState()
+        js.header.stamp = c.clock
+        js.name = self.names
+        js.position = [float(a) for a in r.joint_angles]
+        self.js_pub.publish(js)
+        imu = Imu()
+        imu.header.stamp = c.clock
+        imu.header.frame_id = names.FRAME_IMU
+        imu.orientation_covariance[0] = -1.0  # the MPU6050 gives no orientation
+        imu.angular_velocity.z = float(r.gyro_z)
+        imu.linear_acceleration.x = float(r.accel[0])
+        imu.linear_acceleration.y = float(r.accel[1])
+        imu.linear_acceleration.z = GRAVITY
+        self.imu_pub.publish(imu)
+        od = Odometry()
+        od.header.stamp = c.clock
+        od.header.frame_id = names.FRAME_ODOM
+        od.child_frame_id = names.FRAME_BASE
+        x, y, psi = (float(v) for v in r.odom_pose)
+        od.pose.pose.position.x, od.pose.pose.position.y = x, y
+        od.pose.pose.orientation.z = math.sin(0.5 * psi)
+        od.pose.pose.orientation.w = math.cos(0.5 * psi)
+        vx, vy, wz = (float(v) for v in r.odom_twist)
+        od.twist.twist.linear.x, od.twist.twist.linear.y = vx, vy
+        od.twist.twist.angular.z = wz
+        self.odom_pub.publish(od)
+
+    def _publish_status(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        state = 'finished' if self.finished else ('running' if self.running else 'waiting')
+        st = DiagnosticStatus(name=f'{self.get_namespace().rstrip("/")}/sim',
+                              level=DiagnosticStatus.OK, message=state)
+        st.values = [KeyValue(key='sim_time_s', value=f'{self._t_ns() / 1e9:.3f}'),
+                     KeyValue(key='timing', value=self.timing),
+                     KeyValue(key='joints', value=self.joint_mode)]
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    return run(SimNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

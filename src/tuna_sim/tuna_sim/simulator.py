@@ -1,0 +1,316 @@
+"""ROS-free simulator of the three-joint electromagnetically driven robot tuna.
+
+Integration: classical fixed-step RK4 with step ``dt`` (default 1 ms). Inputs (voltages,
+drive mode, prescription) are held over a call to :meth:`FishSimulator.step`. The stiffest
+dynamics at the defaults are the hard stops on the lightest joint (k_stop / I ~ 1e5 s^-2,
+omega*dt ~ 0.3) and the current limiter (dt / tau = 1); both are inside RK4's stability
+region (|lambda dt| < 2.8). Smaller ``dt`` is needed for much stiffer stops.
+
+Environments:
+  'water'     free-floating chain in still water (all fluid forces of :mod:`model`).
+  'air-pivot' no fluid forces (air drag neglected); the head turns on a frictionless (or
+              damped, PivotParams.damping) vertical pivot fixed at the straight-body centre
+              of gravity P, a distance d behind the head centre of mass. Reduced coordinates
+              [psi, theta]: (x, y) = P + d e(psi), so u = B u_r with
+              B[:, psi] = (-d sin psi, d cos psi, 1, 0...).
+
+Joint modes:
+  'em'    joint angles, rates and coil currents are states; voltages drive the coils.
+  'ideal' joints follow a prescription exactly; only the head (base) is integrated,
+          M_bb udot_b = Q_b - M_bj thetaddot (partitioned Kane equations).
+
+State vector: [base coordinates, (theta), base speeds, (thetadot), (currents)], the bracketed
+parts only in 'em' mode; base = (x, y, psi) in water, (psi) on the pivot.
+"""
+
+import math
+from typing import Callable, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from .joints import EMJoints, held_prescription, Prescription
+from .model import ChainModel
+from .params import FishParams
+from .sensors import SensorModel, SensorReading
+
+
+PrescribedArg = Union[None, Prescription, Tuple[Sequence[float], Sequence[float],
+                                                 Sequence[float]]]
+
+
+class FishSimulator:
+    """Planar tuna simulator: ``step`` integrates, read-outs report the current state."""
+
+    def __init__(self, params: Optional[FishParams] = None, joints: str = 'em',
+                 env: str = 'water', seed: int = 0, dt: float = 0.001) -> None:
+        if joints not in ('em', 'ideal'):
+            raise ValueError("joints must be 'em' or 'ideal'")
+        if env not in ('water', 'air-pivot'):
+            raise ValueError("env must be 'water' or 'air-pivot'")
+        self.params = params if params is not None else FishParams()
+        self.joint_mode = joints
+        self.env = env
+        self.seed = seed
+        self.dt = float(dt)
+        model_params = self.params if env == 'water' else self.params.without_fluid()
+        self.model = ChainModel(model_params)
+        self.n = self.model.n
+        self.nq = self.model.nq
+        self.em = EMJoints(self.params.joint, self.n)
+        self.sensors = SensorModel(self.params.sensors, seed)
+        self._nb = 3 if env == 'water' else 1
+        self._pivot_d = self.model.straight_cg_offset()
+        self._pivot_damping = self.params.pivot.damping
+        self._ideal = joints == 'ideal'
+        nr = self._nb + (0 if self._ideal else self.n)
+        self._nr = nr
+        self._size = 2 * nr + (0 if self._ideal else self.n)
+        self._deriv = self._deriv_ideal if self._ideal else self._deriv_em
+        self._zero_tau = np.zeros(self.n)
+        self._B = np.zeros((self.nq, self._nb + self.n))
+        self._B[3:, self._nb:] = np.eye(self.n)
+        if env == 'water':
+            self._B[:3, :3] = np.eye(3)
+        else:
+            self._B[2, 0] = 1.0
+        self.reset()
+
+    # ------------------------------------------------------------------ state handling
+    def reset(self) -> None:
+        """Straight, resting fish; water: head CoM at the origin heading +x; air-pivot:
+        pivot at the origin (head CoM at (d, 0)). Time, currents and sensor RNG reset."""
+        self.t = 0.0
+        self._y = np.zeros(self._size)
+        self._volts = np.zeros(self.n)
+        self._presc: Prescription = held_prescription(0.0, np.zeros(self.n), np.zeros(self.n),
+                                                      np.zeros(self.n))
+        self.em.set_mode('cruise')
+        self.sensors.reset(self.seed)
+
+    def _split(self, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        nr = self._nr
+        return y[:nr], y[nr:2 * nr], y[2 * nr:]
+
+    def _full(self, t: float, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                       np.ndarray]:
+        """Full q, u, the reduced-to-full map B and Bdot u_r (velocity part of a)."""
+        nb = self._nb
+        nr = self._nr
+        qr = y[:nr]
+        ur = y[nr:2 * nr]
+        q = np.empty(self.nq)
+        u = np.empty(self.nq)
+        if self._ideal:
+            th, thd, _ = self._presc(t)
+            q[3:] = th
+            u[3:] = thd
+        else:
+            q[3:] = qr[nb:]
+            u[3:] = ur[nb:]
+        bdu = None
+        if nb == 3:
+            q[:3] = qr[:3]
+            u[:3] = ur[:3]
+        else:
+            psi = qr[0]
+            w = ur[0]
+            d = self._pivot_d
+            c = math.cos(psi)
+            s = math.sin(psi)
+            q[0] = d * c
+            q[1] = d * s
+            q[2] = psi
+            u[0] = -d * s * w
+            u[1] = d * c * w
+            u[2] = w
+            self._B[0, 0] = -d * s
+            self._B[1, 0] = d * c
+            bdu = np.zeros(self.nq)
+            bdu[0] = -d * c * w * w
+            bdu[1] = -d * s * w * w
+        return q, u, self._B, bdu
+
+    def _reduced(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray, bmat: np.ndarray,
+                 bdu: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
+        mass, force = self.model.dynamics(q, u, tau)
+        if bdu is None:
+            return mass, force
+        force = force - mass @ bdu
+        mr = bmat.T @ mass @ bmat
+        fr = bmat.T @ force
+        fr[0] -= self._pivot_damping * u[2]
+        return mr, fr
+
+    def _deriv_em(self, t: float, y: np.ndarray) -> np.ndarray:
+        nr = self._nr
+        n = self.n
+        q, u, bmat, bdu = self._full(t, y)
+        cur = y[2 * nr:]
+        tau, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
+        mr, fr = self._reduced(q, u, tau, bmat, bdu)
+        dy = np.empty(self._size)
+        dy[:nr] = y[nr:2 * nr]
+        dy[nr:2 * nr] = np.linalg.solve(mr, fr)
+        dy[2 * nr:2 * nr + n] = didt
+        return dy
+
+    def _deriv_ideal(self, t: float, y: np.ndarray) -> np.ndarray:
+        nb = self._nb
+        q, u, bmat, bdu = self._full(t, y)
+        thdd = self._presc(t)[2]
+        mr, fr = self._reduced(q, u, self._zero_tau, bmat, bdu)
+        dy = np.empty(self._size)
+        dy[:nb] = y[nb:]
+        dy[nb:] = np.linalg.solve(mr[:nb, :nb], fr[:nb] - mr[:nb, nb:] @ thdd)
+        return dy
+
+    # ------------------------------------------------------------------ integration
+    def step(self, duration: float, voltages: Optional[Sequence[float]] = None,
+             drive_mode: str = 'cruise', prescribed: PrescribedArg = None) -> None:
+        """Advance the simulation by ``duration`` s (a whole number of ``dt`` steps, RK4).
+
+        em mode: ``voltages`` (n,) bridge commands in V, clamped to +-v_bus and held
+        (zero-order hold); None means 0 V. ``drive_mode`` 'cruise' or 'burst'.
+        ideal mode: ``prescribed`` is either a callable f(t) -> (theta, thetadot,
+        thetaddot) in absolute simulator time (kept for later calls), or a tuple of arrays
+        (theta, thetadot, thetaddot) held as a constant-acceleration segment from the
+        current time; None keeps the previous prescription (initially: straight, at rest).
+        """
+        nsteps = int(round(duration / self.dt))
+        if nsteps < 0 or abs(nsteps * self.dt - duration) > 1e-9 * max(1.0, duration):
+            raise ValueError('duration must be a non-negative multiple of dt')
+        if self._ideal:
+            if callable(prescribed):
+                self._presc = prescribed
+            elif prescribed is not None:
+                th, thd, thdd = prescribed
+                self._presc = held_prescription(self.t, th, thd, thdd)
+        else:
+            if drive_mode != self.em.mode:
+                self.em.set_mode(drive_mode)
+            if voltages is None:
+                self._volts = np.zeros(self.n)
+            else:
+                v = np.asarray(voltages, dtype=float)
+                if v.shape != (self.n,):
+                    raise ValueError('expected %d voltages' % self.n)
+                self._volts = self.em.clamp_voltage(v)
+        f = self._deriv
+        h = self.dt
+        y = self._y
+        t0 = self.t
+        for k in range(nsteps):
+            t = t0 + k * h
+            k1 = f(t, y)
+            k2 = f(t + 0.5 * h, y + 0.5 * h * k1)
+            k3 = f(t + 0.5 * h, y + 0.5 * h * k2)
+            k4 = f(t + h, y + h * k3)
+            y = y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        self._y = y
+        self.t = t0 + nsteps * h
+
+    # ------------------------------------------------------------------ read-outs
+    def state(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Full generalised coordinates q and speeds u (copies)."""
+        q, u, _, _ = self._full(self.t, self._y)
+        return q.copy(), u.copy()
+
+    def accelerations(self) -> np.ndarray:
+        """Full udot at the current state and inputs."""
+        q, u, bmat, bdu = self._full(self.t, self._y)
+        dy = self._deriv(self.t, self._y)
+        nr = self._nr
+        if self._ideal:
+            udr = np.concatenate([dy[self._nb:], self._presc(self.t)[2]])
+        else:
+            udr = dy[nr:2 * nr]
+        ud = bmat @ udr
+        if bdu is not None:
+            ud += bdu
+        return ud
+
+    def joint_angles(self) -> np.ndarray:
+        """theta_1..theta_n (rad)."""
+        return self.state()[0][3:]
+
+    def joint_velocities(self) -> np.ndarray:
+        """thetadot_1..thetadot_n (rad/s)."""
+        return self.state()[1][3:]
+
+    def currents(self) -> np.ndarray:
+        """Bridge currents (A); zeros in ideal mode."""
+        if self._ideal:
+            return np.zeros(self.n)
+        return self._y[2 * self._nr:].copy()
+
+    def joint_torques(self) -> np.ndarray:
+        """Joint torques (N m): EM + friction + stops, or those the ideal joints need."""
+        q, u = self.state()
+        if not self._ideal:
+            return self.em.evaluate(q[3:], u[3:], self.currents(), self._volts)[0]
+        mass, force = self.model.dynamics(q, u, self._zero_tau)
+        return mass[3:] @ self.accelerations() - force[3:]
+
+    def head_pose(self) -> Tuple[float, float, float]:
+        """(x, y, psi) of the head centre of mass in odom (m, m, rad)."""
+        q = self.state()[0]
+        return float(q[0]), float(q[1]), float(q[2])
+
+    def head_velocity_body(self) -> Tuple[float, float, float]:
+        """(vx, vy, omega) of the head centre of mass in base_link (m/s, m/s, rad/s)."""
+        q, u = self.state()
+        c = math.cos(q[2])
+        s = math.sin(q[2])
+        return (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]), float(u[2]))
+
+    def forward_speed(self) -> float:
+        """Instantaneous base_link forward velocity of the head centre of mass (m/s)."""
+        return self.head_velocity_body()[0]
+
+    def tail_tip_position(self) -> np.ndarray:
+        """World position of the caudal fin's trailing tip (m)."""
+        return self.model.tail_tip(self.state()[0])
+
+    def head_tip_position(self) -> np.ndarray:
+        """World position of the head's front tip (m)."""
+        return self.model.head_tip(self.state()[0])
+
+    def electrical_power(self) -> float:
+        """Electrical input power sum_k V_k i_k (W), V the terminal voltage after chopping."""
+        if self._ideal:
+            return 0.0
+        q, u = self.state()
+        cur = self.currents()
+        _, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
+        return float(self.em.terminal_voltage(q[3:], u[3:], cur, didt) @ cur)
+
+    def com_position(self) -> np.ndarray:
+        """Centre of mass of the robot (world, m)."""
+        return self.model.com(self.state()[0])
+
+    def angular_momentum(self) -> float:
+        """Rigid-body angular momentum about the CoM (kg m^2/s), added mass excluded."""
+        q, u = self.state()
+        return self.model.angular_momentum(q, u)
+
+    def read_sensors(self) -> SensorReading:
+        """Sample Hall sensors, IMU and ground-truth odometry at the current state."""
+        q, u = self.state()
+        ud = self.accelerations()
+        c = math.cos(q[2])
+        s = math.sin(q[2])
+        w = u[2]
+        rx, ry = self.params.sensors.imu_offset
+        acc = np.array([c * ud[0] + s * ud[1] - ud[2] * ry - w * w * rx,
+                        -s * ud[0] + c * ud[1] + ud[2] * rx - w * w * ry])
+        twist = np.array(self.head_velocity_body())
+        return self.sensors.measure(self.t, q[3:], float(w), acc, q[:3], twist)
+
+
+def pd_servo(kp: float, kd: float, v_bus: float = 13.5
+             ) -> Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """Helper PD position servo on voltage: V = clip(kp (ref - th) + kd (refdot - thd))."""
+    def ctrl(ref: np.ndarray, refdot: np.ndarray, th: np.ndarray, thd: np.ndarray
+             ) -> np.ndarray:
+        return np.clip(kp * (ref - th) + kd * (refdot - thd), -v_bus, v_bus)
+    return ctrl
