@@ -152,10 +152,12 @@ class FinParams:
     acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
     the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
 
-    ``k_lift`` default 0.55 (flat-plate theory would give ~1, Section 6 of the reference used 1.5):
+    ``k_lift`` default 0.95 (2-D thin-airfoil theory gives pi, i.e. dC_L/dalpha = 2 pi):
     calibrated with the ideal-joint Fig. 17 gait (3 Hz, 0.3 pi, 0.26/0.26/0.12 rad) to
-    about the paper's simulated 0.16 m/s; a low-aspect-ratio lunate fin in its own and the
-    body's wake loses much of the 2-D lift, which this single factor absorbs.
+    about the paper's simulated 0.16 m/s (0.55 -> 0.10 m/s, 1.0 -> 0.167, 1.5 -> 0.25).
+    A low-aspect-ratio lunate fin in the body's wake keeps only a fraction of the 2-D lift;
+    this single factor absorbs that. c_d0 = 0.05 (skin friction), k_drag = 0.6 gives
+    C_D(90 deg) = 1.25, a low-aspect-ratio flat plate broadside.
     """
 
     area: float = 0.00346
@@ -185,24 +187,26 @@ class EMJointParams:
         and the bridge current limit is 2 i_max: at equal voltage (or at the limit) the
         torque is 1.6x cruise, at 0.8x the torque per amp (less efficient).
 
-    Values: R = 1.2 ohm and L = 6 mH (tau_e = 5 ms, a few hundred turns of ~0.5 mm wire),
-    k0 = 0.08 N m/A, i_max = 10 A (the Maxwell study's range). Stall torque at 13.5 V is
-    ~0.9 N m, enough for the Fig. 17 amplitudes at 3 Hz in water; the inertial torque grows
-    as f^2 and L di/dt as f^3, so at 4-5 Hz the bridge saturates and amplitudes shrink.
+    Values: a coil of ~300 turns of 0.5 mm wire in a 0.3 T gap with two 26 mm active sides
+    at ~30 mm lever arm gives k0 ~ 0.15 N m/A, R ~ 2.4 ohm and (air core) L ~ 3 mH
+    (tau_e = 1.25 ms, fast enough for a 1 kHz PD loop on the light tail modes). i_max = 6 A
+    per coil (inside the Maxwell study's 0-10 A). Stall torque at 13.5 V is ~1 N m. The
+    ideal-joint Fig. 17 gait needs ~0.4 N m peak at 3 Hz (2-3 A, ~6 V) but ~1.1 N m at 5 Hz
+    (torque ~ f^2), so the bridge saturates between 4 and 5 Hz on 13.5 V.
 
     Mechanics: viscous friction b (N m s/rad), Coulomb friction tau_c smoothed with
     tanh(thetadot / w_coulomb), hard stops at +-theta_stop as a one-sided spring-damper
     (k_stop N m/rad, c_stop N m s/rad, active only while penetrating).
     """
 
-    resistance: float = 1.2
-    inductance: float = 0.006
-    k0: float = 0.08
+    resistance: float = 2.4
+    inductance: float = 0.003
+    k0: float = 0.15
     k1: float = 0.4
     theta_ref: float = math.radians(10.0)
     theta_sat: float = math.radians(20.0)
     burst_coil2: float = 0.6
-    i_max: float = 10.0
+    i_max: float = 6.0
     v_bus: float = 13.5
     viscous: float = 0.002
     coulomb: float = 0.005
@@ -248,10 +252,12 @@ class SensorParams:
 class PivotParams:
     """Air test stand: the fish turns on a vertical pivot at its straight-body centre of gravity.
 
-    ``damping`` is the pivot bearing's viscous friction (N m s/rad) on the head heading.
+    ``damping`` is the pivot bearing's viscous friction (N m s/rad) on the head heading and
+    ``inertia`` the yaw inertia of the turntable that turns with the head (kg m^2).
     """
 
     damping: float = 0.0
+    inertia: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,7 @@ class FishSimulator:
         self._nb = 3 if env == 'water' else 1
         self._pivot_d = self.model.straight_cg_offset()
         self._pivot_damping = self.params.pivot.damping
+        self._pivot_inertia = self.params.pivot.inertia
         self._ideal = joints == 'ideal'
         nr = self._nb + (0 if self._ideal else self.n)
         self._nr = nr
@@ -139,6 +140,7 @@ class FishSimulator:
         mr = bmat.T @ mass @ bmat
         fr = bmat.T @ force
         fr[0] -= self._pivot_damping * u[2]
+        mr[0, 0] += self._pivot_inertia
         return mr, fr
 
     def _deriv_em(self, t: float, y: np.ndarray) -> np.ndarray:

@@ -1,0 +1,407 @@
+"""Controller core for one electromagnetic joint (no ROS; explicit times).
+
+Inner servo (every update), on the H-bridge voltage V (V):
+
+  V = Kp_s (theta_r - theta) + Kd_s (thetadot_r - thetadot_f)
+      + K_ff,v thetadot_r + K_ff,x x_r,             |V| <= bus_voltage
+
+theta (rad) is the measured angle, thetadot_f (rad/s) its filtered derivative
+(backward-Euler of s / (tau_v s + 1) on the measurement times). theta_r, thetadot_r are the
+servo reference:
+
+  open_loop:   theta_r = ref.angle, thetadot_r = ref.velocity (the CPG output as given).
+  closed_loop: theta_r = x_r + A_r sin(phi + dphi),  with
+               A_r = clip(ref.amplitude + cA, 0, joint_limit),  x_r = ref.offset + cX,
+               thetadot_r = ref.velocity + w (A_r cos(phi + dphi) - ref.amplitude cos(phi)),
+               w = 2 pi ref.frequency_hz; theta_r is clipped to +-joint_limit.
+
+Outer loops (closed_loop; once per new valid swing estimate, dt = time since the previous
+estimate): with the estimate (A_hat, x_hat, delta_hat) of the measured swing relative to the
+joint's own CPG phase,
+
+  cA    = PID_A(ref.amplitude - A_hat)     (rad, limited to +-max_amplitude_correction_rad)
+  cX    = PID_X(ref.offset - x_hat)        (rad, limited to +-max_offset_correction_rad)
+  dphi += k_phi wrap(0 - delta_hat)        (rad, limited to +-max_phase_advance_rad)
+
+Each joint is locked to its own oscillator phase, so the inter-joint phase differences follow
+the commanded lag when every joint's delta_hat -> 0. The corrections reach the servo through a
+first-order smoother (correction_smoothing_s) so an update never steps the reference.
+
+The outer plant (correction -> estimate) is nearly static with a one-update delay, so the
+default gains are mostly integral (Ki = Kp dt / Ti ~ 0.5 per update) and Td = 0; the paper's
+Kp = 0.44, Ti = 4, Td = 2.5 (see :class:`PidGains`) put a root near -1 on such a plant.
+
+Stale feedback (measured_angle None / NaN / inf, or measured_stamp older than
+stale_timeout_s): V = 0 and stale = True; the velocity filter and the estimator window are
+cleared and the outer integrators are frozen. When feedback returns the drive ramps back
+over resume_ramp_s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Optional, Protocol, Union
+
+from tuna_joint_control.estimator import FastSwingEstimator, FftSwingEstimator, SwingEstimate
+from tuna_joint_control.pid import Pid, PidGains, validate_gains
+
+MODES = ('open_loop', 'closed_loop')
+ESTIMATORS = ('paper', 'fast')
+DRIVE_MODES = ('cruise', 'burst')
+
+
+class ReferenceSample(Protocol):
+    """What :meth:`JointControllerCore.update` reads from a CPG reference sample."""
+
+    angle: float
+    velocity: float
+    frequency_hz: float
+    amplitude: float
+    offset: float
+    phase: float
+    phase_lag_rad: float
+    drive_mode: str
+
+
+@dataclass(frozen=True)
+class ServoGains:
+    """Inner PD voltage servo: kp (V/rad), kd (V s/rad), feed-forward ff_velocity (V s/rad)
+    on thetadot_r and ff_offset (V/rad) on the offset reference x_r.
+
+    Defaults are placeholders of the right order for a 0.08 N m/A, 1.2 ohm coil on 13.5 V;
+    tune them on the joint model."""
+
+    kp: float = 60.0
+    kd: float = 1.0
+    ff_velocity: float = 0.0
+    ff_offset: float = 0.0
+
+
+def default_outer_gains(estimator: str, limit: float) -> PidGains:
+    """Outer-loop PID gains for an estimator kind, with output limits +-limit (rad).
+
+    paper: one update per 1024-sample group (10.24 s): Kp 0.2, Ti 4 s -> Ki ~ 0.5 per update.
+    fast: one update per period (0.2..1 s at 1..5 Hz): Kp 0.2, Ti 0.25 s -> Ki 0.16..0.8.
+    """
+    ti = 4.0 if estimator == 'paper' else 0.25
+    return PidGains(kp=0.2, ti=ti, td=0.0, output_min=-limit, output_max=limit)
+
+
+@dataclass(frozen=True)
+class JointControllerConfig:
+    """Configuration of :class:`JointControllerCore` (SI units, rad).
+
+    mode 'open_loop' | 'closed_loop'; estimator 'paper' (FFT groups) | 'fast' (per-period
+    least squares); servo gains; bus_voltage (V); stale_timeout_s (s); velocity_filter_tau_s
+    (s); amplitude_pid / offset_pid (None: :func:`default_outer_gains`; their output limits
+    are intersected with the correction limits); phase_gain k_phi (per update) and
+    max_phase_advance_rad; max_amplitude_correction_rad, max_offset_correction_rad;
+    joint_limit_rad (servo reference clip); correction_smoothing_s (s); resume_ramp_s (s);
+    paper estimator: sample_rate_hz, fft_samples, fft_hop (None: = fft_samples);
+    fast estimator: fast_periods; min_amplitude_rad below which amplitude/phase loops hold.
+    """
+
+    mode: str = 'open_loop'
+    estimator: str = 'fast'
+    servo: ServoGains = field(default_factory=ServoGains)
+    bus_voltage: float = 13.5
+    stale_timeout_s: float = 0.1
+    velocity_filter_tau_s: float = 0.005
+    amplitude_pid: Optional[PidGains] = None
+    offset_pid: Optional[PidGains] = None
+    phase_gain: float = 0.5
+    max_phase_advance_rad: float = math.pi / 2
+    max_amplitude_correction_rad: float = 0.2
+    max_offset_correction_rad: float = 0.2
+    joint_limit_rad: float = 0.6
+    correction_smoothing_s: float = 0.05
+    resume_ramp_s: float = 0.02
+    sample_rate_hz: float = 100.0
+    fft_samples: int = 1024
+    fft_hop: Optional[int] = None
+    fast_periods: int = 1
+    min_amplitude_rad: float = 0.005
+
+    def validate(self) -> list[str]:
+        """Reasons why the configuration is unusable (empty list: usable)."""
+        reasons = []
+        if self.mode not in MODES:
+            reasons.append('mode must be one of %s, got %r' % (MODES, self.mode))
+        if self.estimator not in ESTIMATORS:
+            reasons.append('estimator must be one of %s, got %r'
+                           % (ESTIMATORS, self.estimator))
+        for name in ('kp', 'kd', 'ff_velocity', 'ff_offset'):
+            value = getattr(self.servo, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                reasons.append('servo.%s must be finite, got %r' % (name, value))
+            elif name in ('kp', 'kd') and value < 0.0:
+                reasons.append('servo.%s must be >= 0, got %r' % (name, value))
+        positive = ('bus_voltage', 'stale_timeout_s', 'joint_limit_rad', 'sample_rate_hz')
+        non_negative = ('velocity_filter_tau_s', 'phase_gain', 'max_phase_advance_rad',
+                        'max_amplitude_correction_rad', 'max_offset_correction_rad',
+                        'correction_smoothing_s', 'resume_ramp_s', 'min_amplitude_rad')
+        for name in positive + non_negative:
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and math.isfinite(value)
+            ok = ok and (value > 0.0 if name in positive else value >= 0.0)
+            if not ok:
+                reasons.append('%s must be finite and %s, got %r'
+                               % (name, '> 0' if name in positive else '>= 0', value))
+        for name in ('amplitude_pid', 'offset_pid'):
+            gains = getattr(self, name)
+            if gains is not None:
+                reasons += ['%s: %s' % (name, r) for r in validate_gains(gains)]
+        if int(self.fast_periods) != self.fast_periods or self.fast_periods < 1:
+            reasons.append('fast_periods must be an integer >= 1')
+        return reasons
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Result of one update.
+
+    voltage (V, bridge command), drive_mode, estimate (latest SwingEstimate or None),
+    amplitude_error / offset_error (rad, commanded minus estimated at the last estimate;
+    NaN before one), phase_error (rad, wrap(0 - delta_hat)), stale (feedback missing).
+    Diagnostics: servo_reference (rad), servo_velocity_reference (rad/s),
+    measured_velocity (rad/s), amplitude_correction, offset_correction, phase_advance (rad).
+    """
+
+    voltage: float
+    drive_mode: str
+    estimate: Optional[SwingEstimate]
+    amplitude_error: float
+    offset_error: float
+    phase_error: float
+    stale: bool
+    servo_reference: float = math.nan
+    servo_velocity_reference: float = math.nan
+    measured_velocity: float = math.nan
+    amplitude_correction: float = 0.0
+    offset_correction: float = 0.0
+    phase_advance: float = 0.0
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _finite(x: Optional[float]) -> bool:
+    return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def _limited(gains: PidGains, limit: float) -> PidGains:
+    return gains.with_limits(max(gains.output_min, -limit), min(gains.output_max, limit))
+
+
+class JointControllerCore:
+    """Inner PD voltage servo plus outer amplitude / offset / phase loops (see module doc)."""
+
+    def __init__(self, config: Optional[JointControllerConfig] = None) -> None:
+        self._config = config or JointControllerConfig()
+        reasons = self._config.validate()
+        if reasons:
+            raise ValueError('invalid joint controller config: ' + '; '.join(reasons))
+        cfg = self._config
+        amp_gains = cfg.amplitude_pid or default_outer_gains(cfg.estimator, math.inf)
+        off_gains = cfg.offset_pid or default_outer_gains(cfg.estimator, math.inf)
+        self._pid_a = Pid(_limited(amp_gains, cfg.max_amplitude_correction_rad))
+        self._pid_x = Pid(_limited(off_gains, cfg.max_offset_correction_rad))
+        self._estimator: Union[FftSwingEstimator, FastSwingEstimator]
+        if cfg.estimator == 'paper':
+            self._estimator = FftSwingEstimator(cfg.sample_rate_hz, cfg.fft_samples,
+                                                cfg.fft_hop, min_amplitude=cfg.min_amplitude_rad)
+        else:
+            self._estimator = FastSwingEstimator(cfg.fast_periods,
+                                                 min_amplitude=cfg.min_amplitude_rad)
+        self.reset()
+
+    # ----------------------------------------------------------------- accessors
+    @property
+    def config(self) -> JointControllerConfig:
+        """The configuration in use."""
+        return self._config
+
+    @property
+    def estimator(self) -> Union[FftSwingEstimator, FastSwingEstimator]:
+        """The swing estimator (for inspection)."""
+        return self._estimator
+
+    @property
+    def corrections(self) -> tuple[float, float, float]:
+        """Target (unsmoothed) corrections (cA, cX, dphi) in rad."""
+        return self._c_a, self._c_x, self._dphi
+
+    def reset(self) -> None:
+        """Forget all history: estimator, integrators, filters, corrections."""
+        self._estimator.reset()
+        self._pid_a.reset()
+        self._pid_x.reset()
+        self._c_a = self._c_x = self._dphi = 0.0
+        self._s_a = self._s_x = self._s_phi = 0.0
+        self._t_prev: Optional[float] = None
+        self._meas_t: Optional[float] = None
+        self._meas_angle: Optional[float] = None
+        self._velocity = 0.0
+        self._next_sample_t: Optional[float] = None
+        self._last_est_t: Optional[float] = None
+        self._estimate: Optional[SwingEstimate] = None
+        self._errors = (math.nan, math.nan, math.nan)
+        self._stale = True
+        self._resume_t: Optional[float] = None
+
+    # ----------------------------------------------------------------- update
+    def update(self, t: float, measured_angle: Optional[float], ref: ReferenceSample,
+               measured_stamp: Optional[float] = None) -> ControlOutput:
+        """One control step at time t (s).
+
+        measured_angle (rad) is the latest joint angle; None or non-finite means no feedback.
+        measured_stamp (s) is its acquisition time if known: a repeated stamp is not a new
+        sample (no new derivative), and a stamp older than stale_timeout_s is stale.
+        ref is the CPG reference sample for this joint (see :class:`ReferenceSample`).
+        """
+        if not _finite(t):
+            raise ValueError('t must be finite, got %r' % (t,))
+        if self._t_prev is not None and t < self._t_prev:
+            raise ValueError('time went backwards (%r after %r); call reset()'
+                             % (t, self._t_prev))
+        cfg = self._config
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        drive_mode = ref.drive_mode if ref.drive_mode in DRIVE_MODES else 'cruise'
+        stamp = t if measured_stamp is None else measured_stamp
+        stale = (not _finite(measured_angle) or not _finite(stamp)
+                 or t - stamp > cfg.stale_timeout_s)
+        if stale or not self._ref_ok(ref):
+            return self._go_stale(drive_mode)
+        assert measured_angle is not None
+        if self._stale:
+            self._stale = False
+            self._resume_t = t
+        fresh = self._measure(stamp, float(measured_angle))
+        self._feed_estimator(t, stamp, float(measured_angle), ref, fresh)
+        self._smooth(dt)
+
+        if cfg.mode == 'closed_loop':
+            theta_r, vel_r = self._closed_loop_reference(ref)
+        else:
+            theta_r, vel_r = ref.angle, ref.velocity
+        servo = cfg.servo
+        volts = (servo.kp * (theta_r - float(measured_angle))
+                 + servo.kd * (vel_r - self._velocity)
+                 + servo.ff_velocity * vel_r
+                 + servo.ff_offset * (ref.offset + (self._s_x if cfg.mode == 'closed_loop'
+                                                    else 0.0)))
+        if cfg.resume_ramp_s > 0.0 and self._resume_t is not None:
+            volts *= min(1.0, (t - self._resume_t) / cfg.resume_ramp_s)
+        volts = min(max(volts, -cfg.bus_voltage), cfg.bus_voltage)
+        amp_e, off_e, ph_e = self._errors
+        return ControlOutput(volts, drive_mode, self._estimate, amp_e, off_e, ph_e, False,
+                             theta_r, vel_r, self._velocity, self._s_a, self._s_x, self._s_phi)
+
+    @staticmethod
+    def _ref_ok(ref: ReferenceSample) -> bool:
+        # A broken reference must not drive the coil either.
+        return all(_finite(v) for v in (ref.angle, ref.velocity, ref.frequency_hz,
+                                        ref.amplitude, ref.offset, ref.phase))
+
+    def _go_stale(self, drive_mode: str) -> ControlOutput:
+        self._stale = True
+        self._resume_t = None
+        # Drop derivative history and the estimator window: the gap breaks both.
+        self._meas_t = None
+        self._meas_angle = None
+        self._velocity = 0.0
+        self._next_sample_t = None
+        self._estimator.reset()
+        self._last_est_t = None
+        amp_e, off_e, ph_e = self._errors
+        return ControlOutput(0.0, drive_mode, self._estimate, amp_e, off_e, ph_e, True,
+                             amplitude_correction=self._s_a, offset_correction=self._s_x,
+                             phase_advance=self._s_phi)
+
+    def _measure(self, stamp: float, angle: float) -> bool:
+        """Update the velocity filter; False if this is not a new sample."""
+        if self._meas_t is not None and stamp <= self._meas_t:
+            return False  # same sample again: keep the derivative
+        if self._meas_t is not None:
+            h = stamp - self._meas_t
+            raw = (angle - self._meas_angle) / h
+            tau = self._config.velocity_filter_tau_s
+            self._velocity += h / (tau + h) * (raw - self._velocity)
+        self._meas_t = stamp
+        self._meas_angle = angle
+        return True
+
+    def _feed_estimator(self, t: float, stamp: float, angle: float, ref: ReferenceSample,
+                        fresh: bool) -> None:
+        cfg = self._config
+        est: Optional[SwingEstimate] = None
+        if isinstance(self._estimator, FftSwingEstimator):
+            # Decimate to the estimator's fixed rate Fs on the controller's time base.
+            period = 1.0 / cfg.sample_rate_hz
+            if self._next_sample_t is None:
+                self._next_sample_t = t
+            if t + 1e-9 >= self._next_sample_t:
+                if t - self._next_sample_t > 0.5 * period:
+                    self._next_sample_t = t  # fell behind: resynchronise
+                self._next_sample_t += period
+                est = self._estimator.add_sample(t, angle, ref.phase)
+        elif fresh:
+            est = self._estimator.add_sample(stamp, angle, ref.phase)
+        if est is not None:
+            self._on_estimate(est, ref)
+
+    def _on_estimate(self, est: SwingEstimate, ref: ReferenceSample) -> None:
+        cfg = self._config
+        self._estimate = est
+        if not est.valid:
+            return
+        amp_e = ref.amplitude - est.amplitude
+        off_e = ref.offset - est.offset
+        ph_e = _wrap(-est.phase) if math.isfinite(est.phase) else math.nan
+        self._errors = (amp_e, off_e, ph_e)
+        dt_est = (est.t - self._last_est_t) if self._last_est_t is not None else None
+        self._last_est_t = est.t
+        if cfg.mode != 'closed_loop':
+            return
+        if dt_est is None or dt_est <= 0.0:
+            dt_est = self._window_length(ref)
+        self._c_x = self._pid_x.update(ref.offset, est.offset, dt_est)
+        swinging = ref.amplitude >= cfg.min_amplitude_rad
+        if swinging:
+            self._c_a = self._pid_a.update(ref.amplitude, est.amplitude, dt_est)
+            if math.isfinite(ph_e):
+                lim = cfg.max_phase_advance_rad
+                self._dphi = min(max(self._dphi + cfg.phase_gain * ph_e, -lim), lim)
+
+    def _window_length(self, ref: ReferenceSample) -> float:
+        cfg = self._config
+        if cfg.estimator == 'paper':
+            return cfg.fft_samples / cfg.sample_rate_hz
+        f = max(ref.frequency_hz, 1e-3)
+        return cfg.fast_periods / f
+
+    def _smooth(self, dt: float) -> None:
+        tau = self._config.correction_smoothing_s
+        k = 1.0 if tau <= 0.0 else dt / (tau + dt)
+        self._s_a += k * (self._c_a - self._s_a)
+        self._s_x += k * (self._c_x - self._s_x)
+        self._s_phi += k * (self._dphi - self._s_phi)
+
+    def _closed_loop_reference(self, ref: ReferenceSample) -> tuple[float, float]:
+        cfg = self._config
+        lim = cfg.joint_limit_rad
+        amp = min(max(ref.amplitude + self._s_a, 0.0), lim)
+        off = ref.offset + self._s_x
+        phase = ref.phase + self._s_phi
+        omega = 2.0 * math.pi * ref.frequency_hz
+        theta_r = off + amp * math.sin(phase)
+        vel_r = ref.velocity + omega * (amp * math.cos(phase)
+                                        - ref.amplitude * math.cos(ref.phase))
+        if abs(theta_r) > lim:
+            # Soft stop: hold at the limit rather than drive into the hard stop.
+            theta_r = math.copysign(lim, theta_r)
+            vel_r = 0.0
+        return theta_r, vel_r

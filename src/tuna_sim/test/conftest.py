@@ -1,0 +1,6 @@
+"""Make the package importable without installing it."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), '..')))

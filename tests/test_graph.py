@@ -1,0 +1,184 @@
+"""The whole graph through the launcher: real rclpy processes, Fast DDS, real MCAP files."""
+
+import os
+import signal
+import subprocess
+import time
+
+from conftest import next_domain, ROOT, tuna
+from mcap_ros2.reader import read_ros2_messages
+import pytest
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import get_typestore, Stores
+import yaml
+
+GRAPH_TOPICS = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom',
+                '/tuna/gait_command'] + [
+    f'/tuna/joint{i}/{kind}' for i in (1, 2, 3)
+    for kind in ('reference', 'coil_command', 'swing_estimate')]
+RECORDER = os.path.join(ROOT, 'install', 'tuna_bringup', 'lib', 'tuna_bringup', 'recorder')
+TALKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'talker.py')
+RATE_100 = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom'] + [
+    f'/tuna/joint{i}/{kind}' for i in (1, 2, 3) for kind in ('reference', 'coil_command')]
+
+
+def test_run_leaves_a_complete_run_folder(default_run):
+    p, run_dir = default_run
+    assert 'tuna run summary' in p.stdout
+    assert 'mean speed' in p.stdout
+    for f in ('base.mcap', 'metadata.yaml', 'config.yaml', 'params.yaml', 'summary.txt',
+              'summary.yaml'):
+        assert os.path.isfile(os.path.join(run_dir, f)), f
+    logs = os.listdir(os.path.join(run_dir, 'logs'))
+    for node in ('sim', 'cpg', 'joint1_controller', 'joint2_controller', 'joint3_controller',
+                 'recorder'):
+        assert f'{node}.log' in logs
+    cfg = yaml.safe_load(open(os.path.join(run_dir, 'config.yaml')))
+    assert cfg['duration'] == 3.0 and cfg['name'] == 'base'
+
+
+def test_recording_opens_with_rosbags_at_expected_rates(default_run):
+    _, run_dir = default_run
+    store = get_typestore(Stores.ROS2_JAZZY)
+    counts = {}
+    stamps = {}
+    with RosbagsReader(run_dir) as bag:
+        topics = {c.topic: c for c in bag.connections}
+        for t in GRAPH_TOPICS:
+            assert t in topics, f'{t} missing from the recording'
+        for conn, log_time, raw in bag.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == '/tuna/odom':
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                stamps.setdefault(conn.topic, []).append(
+                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    # 3 s at 100 Hz of simulated time: steps 0..300.
+    for t in RATE_100:
+        assert 295 <= counts[t] <= 302, (t, counts[t])
+    odom_t = stamps['/tuna/odom']
+    assert abs(odom_t[-1] - 3.0) < 0.011 and abs(odom_t[1] - odom_t[0] - 0.01) < 1e-9
+
+
+def test_recording_opens_with_mcap_ros2_support(default_run):
+    _, run_dir = default_run
+    seen = {}
+    for m in read_ros2_messages(os.path.join(run_dir, 'base.mcap')):
+        seen.setdefault(m.channel.topic, m)
+    assert set(GRAPH_TOPICS) <= set(seen)
+    js = seen['/tuna/joint_states'].ros_msg
+    assert list(js.name) == ['joint1', 'joint2', 'joint3']
+    assert seen['/tuna/odom'].ros_msg.child_frame_id == 'base_link'
+    gait = seen['/tuna/gait_command'].ros_msg
+    assert abs(gait.frequency - 3.0) < 1e-12 and list(gait.amplitude) == [0.26, 0.26, 0.12]
+    ch = seen['/clock'].channel
+    assert ch.message_encoding == 'cdr' and 'offered_qos_profiles' in ch.metadata
+
+
+def test_info_describes_the_recording(default_run):
+    _, run_dir = default_run
+    p = tuna('info', run_dir)
+    assert 'Closed:           yes' in p.stdout
+    assert '/tuna/joint_states' in p.stdout and 'sensor_msgs/msg/JointState' in p.stdout
+
+
+def _mcap_by_topic(path):
+    out = {}
+    for m in read_ros2_messages(path):
+        out.setdefault(m.channel.topic, []).append(bytes(m.message.data))
+    return out
+
+
+def test_record_replay_record_round_trip(default_run, tmp_path):
+    _, run_dir = default_run
+    domain = next_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = tmp_path / 'again' / 'again.mcap'
+    rec = subprocess.Popen(
+        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
+         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        p = tuna('replay', os.path.join(run_dir, 'base.mcap'), '--rate', 2,
+                 '--wait-for-subscribers', 30, env=env, timeout=120)
+        assert 'replayed' in p.stdout
+        time.sleep(1.0)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        rec.wait(timeout=30)
+    first = _mcap_by_topic(os.path.join(run_dir, 'base.mcap'))
+    second = _mcap_by_topic(str(out))
+    for topic in GRAPH_TOPICS:
+        assert second.get(topic) == first[topic], f'{topic} differs after replay'
+
+
+def test_launcher_names_a_crashed_node(runs_dir):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    proc = subprocess.Popen(
+        [os.path.join(ROOT, 'tuna'), 'run', '--duration', 60, '--timing', 'realtime',
+         '--name', 'crash', '--runs-dir', str(runs_dir), '--no-status'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    run_dir = os.path.join(runs_dir, 'crash')
+    deadline = time.time() + 90
+    pid = None
+    while time.time() < deadline and pid is None:
+        time.sleep(0.5)
+        pgrep = subprocess.run(['pgrep', '-f', f'__node:=cpg.*{run_dir}'],
+                               capture_output=True, text=True)
+        # Wait until the run is going (simulated time advances) before the crash.
+        if pgrep.stdout.strip() and os.path.exists(os.path.join(run_dir, 'crash.mcap')):
+            time.sleep(3.0)
+            pid = int(pgrep.stdout.split()[0])
+    assert pid, 'the cpg process never appeared'
+    os.kill(pid, signal.SIGKILL)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert 'node cpg exited' in err
+    assert os.path.join(run_dir, 'logs', 'cpg.log') in err
+    # The recorder still closed its file cleanly: the run is readable.
+    assert tuna('info', run_dir).stdout.count('Closed:           yes') == 1
+
+
+@pytest.mark.parametrize('content', [None, b'', b'not an mcap file at all', 'truncated'])
+@pytest.mark.parametrize('command', ['info', 'replay'])
+def test_bad_recordings_get_one_line_errors(tmp_path, default_run, content, command):
+    path = tmp_path / 'bad.mcap'
+    if content == 'truncated':
+        data = open(os.path.join(default_run[1], 'base.mcap'), 'rb').read()
+        path.write_bytes(data[:20])
+    elif content is not None:
+        path.write_bytes(content)
+    p = tuna(command, path, check=False, timeout=60)
+    assert p.returncode != 0
+    assert p.stderr.startswith('error: ') and p.stderr.count('\n') == 1, p.stderr
+    assert 'Traceback' not in p.stderr
+
+
+def test_recording_survives_a_killed_recorder(tmp_path):
+    """SIGKILL the recorder: all but at most the last second is readable; info says so."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    out = tmp_path / 'killed' / 'killed.mcap'
+    talker = subprocess.Popen([os.path.join(ROOT, 'scripts', 'with-env'), 'python', TALKER],
+                              env=env, stdout=subprocess.PIPE, text=True)
+    rec = subprocess.Popen([os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
+                            '-p', f'output:={out}'], env=env)
+    try:
+        deadline = time.time() + 30
+        while time.time() < deadline and not (out.exists() and out.stat().st_size > 20000):
+            time.sleep(0.1)
+        time.sleep(2.0)
+        kill_ns = time.time_ns()
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(timeout=10)
+    finally:
+        talker.send_signal(signal.SIGINT)
+        talker.wait(timeout=10)
+    msgs = [m for m in read_all_tolerant(out) if m.topic == '/tuna/test/counter']
+    assert len(msgs) > 100
+    assert kill_ns - msgs[-1].log_time_ns < 1_000_000_000
+    p = tuna('info', out)
+    assert 'NO: the file was not closed' in p.stdout
+
+
+def read_all_tolerant(path):
+    from tuna_bringup.bagfile import RecordingReader
+    return list(RecordingReader(str(path)).messages())
