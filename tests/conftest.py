@@ -16,8 +16,8 @@ def next_domain() -> int:
     return next(_domains) % 200 + 1
 
 
-def tuna(*args, timeout=300, check=True, **kw) -> subprocess.CompletedProcess:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+def tuna(*args, timeout=300, check=True, env=None, **kw) -> subprocess.CompletedProcess:
+    env = dict(env or os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(next_domain()))
     p = subprocess.run([TUNA, *map(str, args)], capture_output=True, text=True,
                        timeout=timeout, env=env, **kw)

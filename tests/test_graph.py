@@ -6,11 +6,22 @@ import subprocess
 import time
 
 from conftest import next_domain, ROOT, tuna
-from mcap_ros2.reader import read_ros2_messages
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_typestore, Stores
 import yaml
+
+
+
+def read_ros2_messages(path):
+    """Decoded messages with mcap-ros2-support, an independent reader."""
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages():
+            yield channel, message, ros_msg
+
 
 GRAPH_TOPICS = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom',
                 '/tuna/gait_command'] + [
@@ -63,14 +74,14 @@ def test_recording_opens_with_mcap_ros2_support(default_run):
     _, run_dir = default_run
     seen = {}
     for m in read_ros2_messages(os.path.join(run_dir, 'base.mcap')):
-        seen.setdefault(m.channel.topic, m)
+        seen.setdefault(m[0].topic, m)
     assert set(GRAPH_TOPICS) <= set(seen)
-    js = seen['/tuna/joint_states'].ros_msg
+    js = seen['/tuna/joint_states'][2]
     assert list(js.name) == ['joint1', 'joint2', 'joint3']
-    assert seen['/tuna/odom'].ros_msg.child_frame_id == 'base_link'
-    gait = seen['/tuna/gait_command'].ros_msg
+    assert seen['/tuna/odom'][2].child_frame_id == 'base_link'
+    gait = seen['/tuna/gait_command'][2]
     assert abs(gait.frequency - 3.0) < 1e-12 and list(gait.amplitude) == [0.26, 0.26, 0.12]
-    ch = seen['/clock'].channel
+    ch = seen['/clock'][0]
     assert ch.message_encoding == 'cdr' and 'offered_qos_profiles' in ch.metadata
 
 
@@ -83,8 +94,8 @@ def test_info_describes_the_recording(default_run):
 
 def _mcap_by_topic(path):
     out = {}
-    for m in read_ros2_messages(path):
-        out.setdefault(m.channel.topic, []).append(bytes(m.message.data))
+    for channel, message, _ in read_ros2_messages(path):
+        out.setdefault(channel.topic, []).append(bytes(message.data))
     return out
 
 
@@ -114,7 +125,7 @@ def test_record_replay_record_round_trip(default_run, tmp_path):
 def test_launcher_names_a_crashed_node(runs_dir):
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
     proc = subprocess.Popen(
-        [os.path.join(ROOT, 'tuna'), 'run', '--duration', 60, '--timing', 'realtime',
+        [os.path.join(ROOT, 'tuna'), 'run', '--duration', '60', '--timing', 'realtime',
          '--name', 'crash', '--runs-dir', str(runs_dir), '--no-status'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     run_dir = os.path.join(runs_dir, 'crash')

@@ -250,6 +250,8 @@ class JointControllerCore:
         self._errors = (math.nan, math.nan, math.nan)
         self._stale = True
         self._resume_t: Optional[float] = None
+        self._t_first_valid: Optional[float] = None
+        self._skip_estimates = 0
 
     # ----------------------------------------------------------------- update
     def update(self, t: float, measured_angle: Optional[float], ref: ReferenceSample,
@@ -277,8 +279,13 @@ class JointControllerCore:
             return self._go_stale(drive_mode)
         assert measured_angle is not None
         if self._stale:
+            if self._resume_t is None and self._t_first_valid is not None:
+                # The first window after an outage holds the recovery transient.
+                self._skip_estimates = 1
             self._stale = False
             self._resume_t = t
+            if self._t_first_valid is None:
+                self._t_first_valid = t
         fresh = self._measure(stamp, float(measured_angle))
         self._feed_estimator(t, stamp, float(measured_angle), ref, fresh)
         self._smooth(dt)
@@ -357,6 +364,10 @@ class JointControllerCore:
         cfg = self._config
         self._estimate = est
         if not est.valid:
+            return
+        if self._skip_estimates > 0:
+            self._skip_estimates -= 1
+            self._last_est_t = est.t
             return
         amp_e = ref.amplitude - est.amplitude
         off_e = ref.offset - est.offset

@@ -80,7 +80,7 @@ class FishSimulator:
     def reset(self) -> None:
         """Straight, resting fish; water: head CoM at the origin heading +x; air-pivot:
         pivot at the origin (head CoM at (d, 0)). Time, currents and sensor RNG reset."""
-        self.t = 0.0
+        self._k = 0
         self._y = np.zeros(self._size)
         self._volts = np.zeros(self.n)
         self._presc: Prescription = held_prescription(0.0, np.zeros(self.n), np.zeros(self.n),
@@ -200,16 +200,21 @@ class FishSimulator:
         f = self._deriv
         h = self.dt
         y = self._y
-        t0 = self.t
-        for k in range(nsteps):
-            t = t0 + k * h
+        k0 = self._k
+        for k in range(k0, k0 + nsteps):
+            t = k * h
             k1 = f(t, y)
             k2 = f(t + 0.5 * h, y + 0.5 * h * k1)
             k3 = f(t + 0.5 * h, y + 0.5 * h * k2)
             k4 = f(t + h, y + h * k3)
             y = y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         self._y = y
-        self.t = t0 + nsteps * h
+        self._k = k0 + nsteps
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s), an integer number of steps times dt (no drift)."""
+        return self._k * self.dt
 
     # ------------------------------------------------------------------ read-outs
     def state(self) -> Tuple[np.ndarray, np.ndarray]:

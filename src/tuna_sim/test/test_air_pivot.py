@@ -1,0 +1,51 @@
+"""Air test stand: fish on a pivot at its straight-body centre of gravity."""
+
+import numpy as np
+import pytest
+
+from tuna_sim.joints import travelling_wave
+from tuna_sim.simulator import FishSimulator
+
+
+def _swing(sim: FishSimulator, freq: float, duration: float, em: bool):
+    gait = travelling_wave(freq, [0.26, 0.26, 0.12], 0.3 * np.pi, ramp=0.5)
+    d = sim._pivot_d
+    heads, tails, psis, tail_ang = [], [], [], []
+    pivot_err = 0.0
+    for _ in range(int(round(duration / 0.01))):
+        if em:
+            for _ in range(10):
+                ref, refd, _ = gait(sim.t)
+                v = 150.0 * (ref - sim.joint_angles()) + 1.5 * (refd - sim.joint_velocities())
+                sim.step(0.001, voltages=v)
+        else:
+            sim.step(0.01, prescribed=gait)
+        x, y, psi = sim.head_pose()
+        pivot_err = max(pivot_err, float(np.hypot(x - d * np.cos(psi), y - d * np.sin(psi))))
+        if sim.t > duration - 2.0:
+            heads.append(sim.head_tip_position()[1])
+            tails.append(sim.tail_tip_position()[1])
+            psis.append(psi)
+            tail_ang.append(psi + float(np.sum(sim.joint_angles())))
+    factor = np.ptp(heads) / np.ptp(tails)
+    corr = np.corrcoef(psis, np.array(tail_ang) - np.mean(tail_ang))[0, 1]
+    return factor, corr, pivot_err
+
+
+@pytest.mark.parametrize('freq', [1.0, 3.0])
+def test_pivot_fixed_and_head_counter_swings(freq: float) -> None:
+    sim = FishSimulator(joints='ideal', env='air-pivot')
+    factor, corr, pivot_err = _swing(sim, freq, 4.0, em=False)
+    print('\nair-pivot ideal joints %.0f Hz: swing factor A_head/A_tail = %.3f, '
+          'corr(psi, fin angle) = %.2f' % (freq, factor, corr))
+    assert pivot_err < 1e-12
+    assert corr < -0.5
+    assert 0.1 < factor < 1.0
+
+
+def test_pivot_em_swing_factor_3hz() -> None:
+    sim = FishSimulator(joints='em', env='air-pivot')
+    factor, corr, pivot_err = _swing(sim, 3.0, 3.0, em=True)
+    print('\nair-pivot em joints 3 Hz: swing factor = %.3f, corr = %.2f' % (factor, corr))
+    assert pivot_err < 1e-12
+    assert corr < -0.5

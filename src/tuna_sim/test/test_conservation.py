@@ -1,0 +1,60 @@
+"""Momentum and energy conservation of the internal-force-only chain."""
+
+import numpy as np
+
+from tuna_sim.model import ChainModel
+from tuna_sim.params import FishParams, FinParams, FluidParams
+from tuna_sim.simulator import FishSimulator
+
+
+def test_free_floating_em_chain_keeps_com_and_zero_angular_momentum() -> None:
+    sim = FishSimulator(FishParams().without_fluid(), joints='em', env='water', dt=0.001)
+    com0 = sim.com_position()
+    w = 2.0 * np.pi * 2.0
+    href = 0.0
+    length = 0.442
+    worst_com = 0.0
+    worst_h = 0.0
+    for k in range(1000):
+        t = sim.t
+        volts = 8.0 * np.sin(w * t - np.array([0.0, 1.0, 2.0]))
+        sim.step(0.01, voltages=volts)
+        worst_com = max(worst_com, float(np.linalg.norm(sim.com_position() - com0)))
+        # Scale for H: the largest link-level angular momentum magnitude seen.
+        q, u = sim.state()
+        r, v, om = sim.model.body_velocities_world(q, u)
+        href = max(href, float(np.sum(sim.model.inertia * np.abs(om))
+                               + np.sum(sim.model.mass * np.abs(r[:, 0] * v[:, 1]
+                                                               - r[:, 1] * v[:, 0]))))
+        worst_h = max(worst_h, abs(sim.angular_momentum()))
+    assert sim.t == 10.0
+    assert np.max(np.abs(sim.joint_angles())) > 0.1  # the joints really moved
+    assert worst_com / length < 1e-6
+    assert worst_h / href < 1e-6
+
+
+def test_added_mass_conserves_energy_in_inviscid_fluid() -> None:
+    params = FishParams(fluid=FluidParams(cd_axial=0.0, cf_lateral=0.0),
+                        fin=FinParams(area=0.0))
+    model = ChainModel(params)
+    assert model.added_y.sum() > 0.5
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-0.4, 0.4, model.nq)
+    u = rng.uniform(-2.0, 2.0, model.nq)
+    tau = np.zeros(model.n)
+
+    def f(y: np.ndarray) -> np.ndarray:
+        mass, force = model.dynamics(y[:model.nq], y[model.nq:], tau)
+        return np.concatenate([y[model.nq:], np.linalg.solve(mass, force)])
+
+    y = np.concatenate([q, u])
+    e0 = model.kinetic_energy(q, u)
+    h = 5e-4
+    for _ in range(2000):
+        k1 = f(y)
+        k2 = f(y + 0.5 * h * k1)
+        k3 = f(y + 0.5 * h * k2)
+        k4 = f(y + h * k3)
+        y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    e1 = model.kinetic_energy(y[:model.nq], y[model.nq:])
+    assert abs(e1 - e0) / e0 < 1e-7

@@ -1,0 +1,67 @@
+"""Sensor models: determinism and noise statistics."""
+
+import numpy as np
+
+from tuna_sim.params import SensorParams
+from tuna_sim.sensors import SensorModel
+from tuna_sim.simulator import FishSimulator
+
+
+def _run(seed: int):
+    sim = FishSimulator(joints='em', env='water', seed=seed)
+    out = []
+    for k in range(20):
+        sim.step(0.01, voltages=[3.0, -2.0, 1.0])
+        out.append(sim.read_sensors())
+    return out
+
+
+def test_same_seed_same_readings() -> None:
+    a = _run(7)
+    b = _run(7)
+    c = _run(8)
+    for ra, rb in zip(a, b):
+        assert np.array_equal(ra.joint_angles, rb.joint_angles)
+        assert ra.gyro_z == rb.gyro_z
+        assert np.array_equal(ra.accel, rb.accel)
+    assert any(ra.gyro_z != rc.gyro_z for ra, rc in zip(a, c))
+
+
+def test_reset_restarts_noise_sequence() -> None:
+    sim = FishSimulator(joints='ideal', env='water', seed=3)
+    g1 = [sim.read_sensors().gyro_z for _ in range(5)]
+    sim.reset()
+    g2 = [sim.read_sensors().gyro_z for _ in range(5)]
+    assert g1 == g2
+
+
+def test_noise_statistics_and_quantisation() -> None:
+    p = SensorParams()
+    sm = SensorModel(p, seed=1)
+    n = 20000
+    g = np.array([sm.gyro(0.3) for _ in range(n)])
+    assert abs(g.mean() - 0.3 - p.gyro_bias) < 4 * p.gyro_noise / np.sqrt(n)
+    assert abs(g.std() / p.gyro_noise - 1.0) < 0.05
+    a = np.array([sm.accel(np.array([1.0, -2.0])) for _ in range(n)])
+    assert np.allclose(a.mean(0), np.array([1.0, -2.0]) + p.accel_bias,
+                       atol=4 * p.accel_noise / np.sqrt(n))
+    assert np.allclose(a.std(0) / p.accel_noise, 1.0, atol=0.05)
+    th = np.full(3, 0.1234)
+    h = np.array([sm.hall(th) for _ in range(5000)])
+    res = 2 * np.pi / 4096
+    assert np.allclose(h / res, np.round(h / res), atol=1e-9)
+    assert abs(h.mean() - 0.1234) < 2e-4
+    assert abs(h.std() - np.hypot(p.hall_noise, res / np.sqrt(12))) < 3e-4
+
+
+def test_imu_measures_head_motion() -> None:
+    sim = FishSimulator(joints='ideal', env='water', seed=0)
+    from tuna_sim.joints import travelling_wave
+    sim.step(1.0, prescribed=travelling_wave(2.0, [0.2, 0.2, 0.1], 0.3 * np.pi))
+    r = sim.read_sensors()
+    assert abs(r.gyro_z - sim.head_velocity_body()[2]) < 0.05
+    assert np.allclose(r.odom_pose, sim.head_pose())
+    # Accelerometer vs a finite difference of the body-frame velocity.
+    q0, u0 = sim.state()
+    acc = sim.accelerations()
+    assert np.all(np.isfinite(acc))
