@@ -193,3 +193,24 @@ def test_recording_survives_a_killed_recorder(tmp_path):
 def read_all_tolerant(path):
     from tuna_bringup.bagfile import RecordingReader
     return list(RecordingReader(str(path)).messages())
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_the_recording(runs_dir):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    run_dir = os.path.join(runs_dir, 'ctrlc')
+    proc = subprocess.Popen(
+        [os.path.join(ROOT, 'tuna'), 'run', '--duration', '60', '--timing', 'realtime',
+         '--name', 'ctrlc', '--runs-dir', str(runs_dir), '--no-status'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.time() + 90
+    while time.time() < deadline and not os.path.exists(os.path.join(run_dir, 'ctrlc.mcap')):
+        time.sleep(0.2)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert 'interrupted' in err and 'tuna run summary' in out
+    info = tuna('info', run_dir).stdout
+    assert 'Closed:           yes' in info
+    left = subprocess.run(['pgrep', '-f', f'params-file {run_dir}'], capture_output=True)
+    assert left.stdout == b'', 'nodes left running after Ctrl-C'

@@ -184,6 +184,7 @@ class Run:
     # ------------------------------------------------------------------ the run
     def execute(self) -> None:
         import rclpy
+        from rclpy.executors import ExternalShutdownException
         from rclpy.node import Node
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
@@ -235,7 +236,7 @@ class Run:
             t_end = time.monotonic() + 0.3
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, ExternalShutdownException):
             self.interrupted = True
             print('\ninterrupted: stopping the graph', file=sys.stderr)
         finally:

@@ -240,6 +240,19 @@ def test_valid_command_and_limits():
         Cpg(CpgConfig(convergence_time_s=-1.0))
 
 
+@pytest.mark.parametrize('n', [1, 2, 5])
+def test_other_chain_lengths(n):
+    cpg = Cpg(CpgConfig(n_joints=n))
+    cpg.set_command(GaitCommand.uniform(n, 2.0, 0.4, 0.2))
+    _run(cpg, 0.5)
+    cpg.set_command(GaitCommand.uniform(n, 3.0, 0.7, 0.2))
+    data = _run(cpg, 2.0)
+    assert len(cpg.sample()) == n
+    if n > 1:
+        lags = _measured_lags(data, (0.0,) * n, 3.0)
+        assert np.all(np.abs(lags - 0.7) < 0.005), lags
+
+
 @settings(max_examples=25, deadline=None)
 @given(f=st.floats(0.0, 8.0), lag=st.floats(0.0, math.pi),
        amps=st.lists(st.floats(0.0, 0.6), min_size=3, max_size=3),

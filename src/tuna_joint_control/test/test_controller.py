@@ -8,6 +8,7 @@ import pytest
 
 from tuna_joint_control.controller import (ControlOutput, JointControllerConfig,
                                            JointControllerCore, ServoGains)
+from tuna_joint_control.pid import PidGains
 
 AMP = math.radians(6.0)
 SERVO = ServoGains(kp=20.0, kd=0.3)
@@ -201,6 +202,9 @@ def test_drive_mode_passthrough_and_time_checks():
     ({'bus_voltage': 0.0}, 'bus_voltage'),
     ({'stale_timeout_s': float('nan')}, 'stale_timeout_s'),
     ({'servo': ServoGains(kp=-1.0)}, 'servo.kp'),
+    ({'fft_hop': 2000}, 'fft_hop'),
+    ({'fast_periods': 0}, 'fast_periods'),
+    ({'amplitude_pid': PidGains(ti=-1.0)}, 'amplitude_pid: ti'),
 ])
 def test_invalid_config_refused(kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):

@@ -2,6 +2,7 @@
 
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -132,3 +133,16 @@ def test_fast_mode_phase_sign_convention():
     # Measurement leads the reference by 0.5 rad -> positive phase.
     res = _feed(est, np.arange(0.0, 1.2, 0.001), 2.0, 0.5, 0.0, noise=0.0)
     assert res[-1].phase == pytest.approx(0.5, abs=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(amp=st.floats(0.01, 0.6), offset=st.floats(-0.3, 0.3), delta=st.floats(-3.1, 3.1),
+       f=st.floats(0.5, 8.0), periods=st.integers(1, 2))
+def test_fast_mode_exact_without_noise(amp, offset, delta, f, periods):
+    est = FastSwingEstimator(periods=periods)
+    times = np.arange(0.0, (periods + 0.5) / f, 0.002)
+    res = _feed(est, times, f, delta, offset, amp=amp, noise=0.0)
+    assert len(res) == 1
+    assert res[0].amplitude == pytest.approx(amp, rel=1e-9)
+    assert res[0].offset == pytest.approx(offset, abs=1e-9)
+    assert abs(_wrap(res[0].phase - delta)) < 1e-9

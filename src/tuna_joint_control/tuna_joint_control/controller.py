@@ -32,9 +32,13 @@ default gains are mostly integral (Ki = Kp dt / Ti ~ 0.5 per update) and Td = 0;
 Kp = 0.44, Ti = 4, Td = 2.5 (see :class:`PidGains`) put a root near -1 on such a plant.
 
 Stale feedback (measured_angle None / NaN / inf, or measured_stamp older than
-stale_timeout_s): V = 0 and stale = True; the velocity filter and the estimator window are
-cleared and the outer integrators are frozen. When feedback returns the drive ramps back
-over resume_ramp_s.
+stale_timeout_s), or a non-finite reference: V = 0 and stale = True; the velocity filter and
+the estimator window are cleared and the outer integrators are frozen. When feedback returns
+the drive ramps back over resume_ramp_s, and the first estimate after the outage (its window
+holds the recovery transient) is reported but not fed to the outer loops.
+
+The estimators are fed the CPG phase of the reference passed with the sample; if the angle
+sample is older than the reference (measured_stamp < t), that skew shows up as phase error.
 """
 
 from __future__ import annotations
@@ -52,16 +56,32 @@ DRIVE_MODES = ('cruise', 'burst')
 
 
 class ReferenceSample(Protocol):
-    """What :meth:`JointControllerCore.update` reads from a CPG reference sample."""
+    """What :meth:`JointControllerCore.update` reads from a CPG reference sample
+    (tuna_cpg's JointReferenceSample satisfies it): rad, rad/s, Hz."""
 
-    angle: float
-    velocity: float
-    frequency_hz: float
-    amplitude: float
-    offset: float
-    phase: float
-    phase_lag_rad: float
-    drive_mode: str
+    @property
+    def angle(self) -> float: ...
+
+    @property
+    def velocity(self) -> float: ...
+
+    @property
+    def frequency_hz(self) -> float: ...
+
+    @property
+    def amplitude(self) -> float: ...
+
+    @property
+    def offset(self) -> float: ...
+
+    @property
+    def phase(self) -> float: ...
+
+    @property
+    def phase_lag_rad(self) -> float: ...
+
+    @property
+    def drive_mode(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -152,8 +172,13 @@ class JointControllerConfig:
             gains = getattr(self, name)
             if gains is not None:
                 reasons += ['%s: %s' % (name, r) for r in validate_gains(gains)]
-        if int(self.fast_periods) != self.fast_periods or self.fast_periods < 1:
-            reasons.append('fast_periods must be an integer >= 1')
+        if not isinstance(self.fast_periods, int) or self.fast_periods < 1:
+            reasons.append('fast_periods must be an integer >= 1, got %r' % (self.fast_periods,))
+        if not isinstance(self.fft_samples, int) or self.fft_samples < 16:
+            reasons.append('fft_samples must be an integer >= 16, got %r' % (self.fft_samples,))
+        if self.fft_hop is not None and (not isinstance(self.fft_hop, int)
+                                         or not 1 <= self.fft_hop <= self.fft_samples):
+            reasons.append('fft_hop must be None or an integer in [1, fft_samples]')
         return reasons
 
 
