@@ -14,7 +14,6 @@ from rosbags.typesys import get_typestore, Stores
 import yaml
 
 
-
 def read_ros2_messages(path):
     """Decoded messages with mcap-ros2-support, an independent reader."""
     with open(path, 'rb') as f:

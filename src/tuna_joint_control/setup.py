@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tuna maintainers',
     maintainer_email='tuna@example.com',
-    description='Per-joint FFT + PID swing controllers and the H-bridge serial bridge of the tuna robot fish.',
+    description=(
+        'Per-joint FFT + PID swing controllers and the H-bridge serial bridge of the tuna robot fish.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

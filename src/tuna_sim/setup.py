@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tuna maintainers',
     maintainer_email='tuna@example.com',
-    description='Kane-method dynamics simulator of the electromagnetically driven tuna robot fish.',
+    description=(
+        'Kane-method dynamics simulator of the electromagnetically driven tuna robot fish.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -28,8 +28,10 @@ the commanded lag when every joint's delta_hat -> 0. The corrections reach the s
 first-order smoother (correction_smoothing_s) so an update never steps the reference.
 
 The outer plant (correction -> estimate) is nearly static with a one-update delay, so the
-default gains are mostly integral (Ki = Kp dt / Ti ~ 0.5 per update) and Td = 0; the paper's
-Kp = 0.44, Ti = 4, Td = 2.5 (see :class:`PidGains`) put a root near -1 on such a plant.
+default gains are mostly integral (Ki = Kp dt / Ti ~ 0.5 per update) and Td = 0. The paper's
+Kp = 0.44, Ti = 4 s, Td = 2.5 s run once per 10.24 s group put the largest closed-loop root
+of a unit static plant at |z| = 1.26 (unstable; 0.97 at plant gain 0.8), so they are kept as
+the :class:`PidGains` defaults only.
 
 Stale feedback (measured_angle None / NaN / inf, or measured_stamp older than
 stale_timeout_s), or a non-finite reference: V = 0 and stale = True; the velocity filter and

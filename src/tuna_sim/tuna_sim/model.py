@@ -161,10 +161,31 @@ class ChainModel:
         ``tau`` (n,) are joint torques (N m); ``wrench`` (nb, 3) an optional extra body-frame
         wrench (f_x, f_y, m_z) at each body centre (N, N m).
         """
+        mass = self.prepare(q)
+        return mass, self.forces(u, tau, wrench)[0]
+
+    def prepare(self, q: np.ndarray) -> np.ndarray:
+        """Evaluate and cache the kinematics at q; return M(q) = sum_b J_b^T M_b J_b."""
+        jb, pts = self.jacobians(q)
+        self._pts = pts
+        jr = jb.reshape(3 * self.nb, self.nq)
+        self._jr = jr
+        return jr.T @ (self.mdiag[:, None] * jr)
+
+    def forces(self, u: np.ndarray, tau: np.ndarray, wrench: Optional[np.ndarray] = None
+               ) -> Tuple[np.ndarray, np.ndarray]:
+        """Generalised forces at the q of the last :meth:`prepare` call.
+
+        Returns (Q, Q_ext_base): Q (nq,) is the full right-hand side of M udot = Q (external,
+        joint and velocity-product terms); Q_ext_base (3,) = sum_b J_b[:, :3]^T W_b is the
+        external (fluid + user wrench) part on x, y, psi. T does not depend on (x, y, psi),
+        so the base momenta p_b = dT/du_b obey dp_b/dt = Q_ext_base exactly.
+        """
         n = self.n
-        jb, (phi, r, p, cs) = self.jacobians(q)
+        phi, r, p, cs = self._pts
         c, s = cs[0], cs[1]
-        v = jb @ u                      # (nb, 3) body-frame twists
+        jr = self._jr
+        v = (jr @ u).reshape(self.nb, 3)     # body-frame twists
         vx = v[:, 0]
         vy = v[:, 1]
         w = v[:, 2]
@@ -180,22 +201,23 @@ class ChainModel:
         ay[1:] = np.cumsum(stp * s[:n + 1]) + hw * s[1:]
         axb = c * ax + s * ay + w * vy
         ayb = -s * ax + c * ay - w * vx
-        g = self._w
-        g[:, 0] = -(self.mx * axb - w * self.my * vy)
-        g[:, 1] = -(self.my * ayb + w * self.mx * vx)
-        g[:, 2] = -(self.added_y - self.added_x) * vx * vy
+        ext = self._w
+        ext[:] = 0.0
         if self.use_fluid:
-            g[:, 0] -= self.kx * vx * np.abs(vx)
-            g[:, 1] -= self.ky * vy * np.abs(vy)
+            ext[:, 0] = -self.kx * vx * np.abs(vx)
+            ext[:, 1] = -self.ky * vy * np.abs(vy)
             if self.fin_on:
-                self._fin_force(vx[-1], vy[-1] + w[-1] * self.fin_ox, g)
+                self._fin_force(vx[-1], vy[-1] + w[-1] * self.fin_ox, ext)
         if wrench is not None:
-            g += wrench
-        jr = jb.reshape(3 * self.nb, self.nq)
-        mass = jr.T @ (self.mdiag[:, None] * jr)
+            ext += wrench
+        g = np.empty((self.nb, 3))
+        g[:, 0] = ext[:, 0] - (self.mx * axb - w * self.my * vy)
+        g[:, 1] = ext[:, 1] - (self.my * ayb + w * self.mx * vx)
+        g[:, 2] = ext[:, 2] - (self.added_y - self.added_x) * vx * vy
         force = jr.T @ g.ravel()
         force[3:] += tau
-        return mass, force
+        qext = jr[:, :3].T @ ext.ravel()
+        return force, qext
 
     def _fin_force(self, fvx: float, fvy: float, g: np.ndarray) -> None:
         """Add fin lift and drag (fin frame) to row -1 of ``g``.

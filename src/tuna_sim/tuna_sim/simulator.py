@@ -19,8 +19,14 @@ Joint modes:
   'ideal' joints follow a prescription exactly; only the head (base) is integrated,
           M_bb udot_b = Q_b - M_bj thetaddot (partitioned Kane equations).
 
-State vector: [base coordinates, (theta), base speeds, (thetadot), (currents)], the bracketed
-parts only in 'em' mode; base = (x, y, psi) in water, (psi) on the pivot.
+State vector: [base coordinates, (theta), base momenta, (thetadot), (currents)], the
+bracketed parts only in 'em' mode; base = (x, y, psi) in water, (psi) on the pivot.
+Base momenta p_b = dT/du_b (kinetic energy T incl. added mass) replace the base speeds:
+T does not depend on the base coordinates (translation/rotation invariance), so
+dp_b/dt = Q_ext,b, the external (fluid) generalised force alone. With the fluid off this is
+exactly zero, so RK4 conserves the linear and angular momentum to round-off whatever the
+stiffness of the internal (joint, stop, coil) dynamics. Joint accelerations come from the
+full Kane system M udot = Q.
 """
 
 import math
@@ -88,17 +94,15 @@ class FishSimulator:
         self.em.set_mode('cruise')
         self.sensors.reset(self.seed)
 
-    def _split(self, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        nr = self._nr
-        return y[:nr], y[nr:2 * nr], y[2 * nr:]
-
     def _full(self, t: float, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                       np.ndarray]:
-        """Full q, u, the reduced-to-full map B and Bdot u_r (velocity part of a)."""
+                                                       np.ndarray, Optional[np.ndarray]]:
+        """Full q, u, M(q), the reduced-to-full map B and Bdot u_r (None in water).
+
+        Base speeds come from the base momenta: water M_bb u_b = p_b - M_bj thetadot;
+        pivot (B^T M B)[0, :] u_r = p_psi (plus the turntable inertia on psi).
+        """
         nb = self._nb
         nr = self._nr
-        qr = y[:nr]
-        ur = y[nr:2 * nr]
         q = np.empty(self.nq)
         u = np.empty(self.nq)
         if self._ideal:
@@ -106,64 +110,81 @@ class FishSimulator:
             q[3:] = th
             u[3:] = thd
         else:
-            q[3:] = qr[nb:]
-            u[3:] = ur[nb:]
+            q[3:] = y[nb:nr]
+            u[3:] = y[nr + nb:2 * nr]
+        pb = y[nr:nr + nb]
         bdu = None
         if nb == 3:
-            q[:3] = qr[:3]
-            u[:3] = ur[:3]
+            q[:3] = y[:3]
+            mass = self.model.prepare(q)
+            u[:3] = np.linalg.solve(mass[:3, :3], pb - mass[:3, 3:] @ u[3:])
         else:
-            psi = qr[0]
-            w = ur[0]
+            psi = y[0]
             d = self._pivot_d
             c = math.cos(psi)
             s = math.sin(psi)
             q[0] = d * c
             q[1] = d * s
             q[2] = psi
+            mass = self.model.prepare(q)
+            bmat = self._B
+            bmat[0, 0] = -d * s
+            bmat[1, 0] = d * c
+            row = bmat[:, 0] @ mass @ bmat
+            w = (pb[0] - row[1:] @ u[3:]) / (row[0] + self._pivot_inertia)
             u[0] = -d * s * w
             u[1] = d * c * w
             u[2] = w
-            self._B[0, 0] = -d * s
-            self._B[1, 0] = d * c
             bdu = np.zeros(self.nq)
             bdu[0] = -d * c * w * w
             bdu[1] = -d * s * w * w
-        return q, u, self._B, bdu
+        return q, u, mass, self._B, bdu
 
-    def _reduced(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray, bmat: np.ndarray,
-                 bdu: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
-        mass, force = self.model.dynamics(q, u, tau)
+    def _accel(self, u: np.ndarray, mass: np.ndarray, force: np.ndarray,
+               bmat: np.ndarray, bdu: Optional[np.ndarray], thdd: Optional[np.ndarray]
+               ) -> np.ndarray:
+        """Reduced accelerations udot_r; with ``thdd`` the joints are prescribed."""
+        nb = self._nb
         if bdu is None:
-            return mass, force
-        force = force - mass @ bdu
-        mr = bmat.T @ mass @ bmat
-        fr = bmat.T @ force
-        fr[0] -= self._pivot_damping * u[2]
-        mr[0, 0] += self._pivot_inertia
-        return mr, fr
+            mr, fr = mass, force
+        else:
+            mr = bmat.T @ mass @ bmat
+            fr = bmat.T @ (force - mass @ bdu)
+            fr[0] -= self._pivot_damping * u[2]
+            mr[0, 0] += self._pivot_inertia
+        if thdd is None:
+            return np.linalg.solve(mr, fr)
+        return np.concatenate([np.linalg.solve(mr[:nb, :nb], fr[:nb] - mr[:nb, nb:] @ thdd),
+                               thdd])
+
+    def _pdot(self, u: np.ndarray, qext: np.ndarray) -> np.ndarray:
+        """Base momentum rates: dp_b/dt = B_b^T Q_ext,b (minus pivot damping)."""
+        if self._nb == 3:
+            return qext
+        return np.array([self._B[:3, 0] @ qext - self._pivot_damping * u[2]])
 
     def _deriv_em(self, t: float, y: np.ndarray) -> np.ndarray:
         nr = self._nr
-        n = self.n
-        q, u, bmat, bdu = self._full(t, y)
+        nb = self._nb
+        q, u, mass, bmat, bdu = self._full(t, y)
         cur = y[2 * nr:]
         tau, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
-        mr, fr = self._reduced(q, u, tau, bmat, bdu)
+        force, qext = self.model.forces(u, tau)
         dy = np.empty(self._size)
-        dy[:nr] = y[nr:2 * nr]
-        dy[nr:2 * nr] = np.linalg.solve(mr, fr)
-        dy[2 * nr:2 * nr + n] = didt
+        dy[:nb] = u[2:3] if nb == 1 else u[:3]
+        dy[nb:nr] = u[3:]
+        dy[nr:nr + nb] = self._pdot(u, qext)
+        dy[nr + nb:2 * nr] = self._accel(u, mass, force, bmat, bdu, None)[nb:]
+        dy[2 * nr:] = didt
         return dy
 
     def _deriv_ideal(self, t: float, y: np.ndarray) -> np.ndarray:
         nb = self._nb
-        q, u, bmat, bdu = self._full(t, y)
-        thdd = self._presc(t)[2]
-        mr, fr = self._reduced(q, u, self._zero_tau, bmat, bdu)
+        q, u, mass, bmat, bdu = self._full(t, y)
+        qext = self.model.forces(u, self._zero_tau)[1]
         dy = np.empty(self._size)
-        dy[:nb] = y[nb:]
-        dy[nb:] = np.linalg.solve(mr[:nb, :nb], fr[:nb] - mr[:nb, nb:] @ thdd)
+        dy[:nb] = u[2:3] if nb == 1 else u[:3]
+        dy[nb:] = self._pdot(u, qext)
         return dy
 
     # ------------------------------------------------------------------ integration
@@ -219,19 +240,20 @@ class FishSimulator:
     # ------------------------------------------------------------------ read-outs
     def state(self) -> Tuple[np.ndarray, np.ndarray]:
         """Full generalised coordinates q and speeds u (copies)."""
-        q, u, _, _ = self._full(self.t, self._y)
+        q, u = self._full(self.t, self._y)[:2]
         return q.copy(), u.copy()
 
     def accelerations(self) -> np.ndarray:
         """Full udot at the current state and inputs."""
-        q, u, bmat, bdu = self._full(self.t, self._y)
-        dy = self._deriv(self.t, self._y)
-        nr = self._nr
+        q, u, mass, bmat, bdu = self._full(self.t, self._y)
         if self._ideal:
-            udr = np.concatenate([dy[self._nb:], self._presc(self.t)[2]])
+            tau = self._zero_tau
+            thdd = self._presc(self.t)[2]
         else:
-            udr = dy[nr:2 * nr]
-        ud = bmat @ udr
+            tau = self.em.evaluate(q[3:], u[3:], self.currents(), self._volts)[0]
+            thdd = None
+        force = self.model.forces(u, tau)[0]
+        ud = bmat @ self._accel(u, mass, force, bmat, bdu, thdd)
         if bdu is not None:
             ud += bdu
         return ud
@@ -255,8 +277,9 @@ class FishSimulator:
         q, u = self.state()
         if not self._ideal:
             return self.em.evaluate(q[3:], u[3:], self.currents(), self._volts)[0]
+        ud = self.accelerations()
         mass, force = self.model.dynamics(q, u, self._zero_tau)
-        return mass[3:] @ self.accelerations() - force[3:]
+        return mass[3:] @ ud - force[3:]
 
     def head_pose(self) -> Tuple[float, float, float]:
         """(x, y, psi) of the head centre of mass in odom (m, m, rad)."""
