@@ -15,7 +15,8 @@ setup(
     maintainer='tuna maintainers',
     maintainer_email='tuna@example.com',
     description=(
-        'Central pattern generator of the tuna robot fish: coupled oscillators to joint references.'),
+        'Central pattern generator of the tuna robot fish: coupled oscillators to joint '
+        'references.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -15,7 +15,8 @@ setup(
     maintainer='tuna maintainers',
     maintainer_email='tuna@example.com',
     description=(
-        'Per-joint FFT + PID swing controllers and the H-bridge serial bridge of the tuna robot fish.'),
+        'Per-joint FFT + PID swing controllers and the H-bridge serial bridge of the tuna '
+        'robot fish.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
