@@ -23,12 +23,14 @@ def test_free_floating_em_chain_keeps_com_and_zero_angular_momentum() -> None:
         # Scale for H: the largest link-level angular momentum magnitude seen.
         q, u = sim.state()
         r, v, om = sim.model.body_velocities_world(q, u)
+        moment = np.abs(r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0])
         href = max(href, float(np.sum(sim.model.inertia * np.abs(om))
-                               + np.sum(sim.model.mass * np.abs(r[:, 0] * v[:, 1]
-                                                               - r[:, 1] * v[:, 0]))))
+                               + np.sum(sim.model.mass * moment)))
         worst_h = max(worst_h, abs(sim.angular_momentum()))
     assert sim.t == 10.0
     assert np.max(np.abs(sim.joint_angles())) > 0.1  # the joints really moved
+    print('\nfluid off, 10 s: max CoM excursion %.2e m, max |H| %.2e (scale %.2e) kg m^2/s'
+          % (worst_com, worst_h, href))
     assert worst_com / length < 1e-6
     assert worst_h / href < 1e-6
 

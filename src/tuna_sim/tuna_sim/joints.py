@@ -8,7 +8,8 @@ modelled as di/dt = -(|i| - i_lim) sign(i) / current_limit_tau instead, which pu
 current back onto the limit within about a millisecond.
 Joint torque on theta_k (N m):
   tau = tau_em - b thetadot - tau_c tanh(thetadot / w_c) + tau_stop
-  tau_stop = -k_stop (|theta| - theta_stop) sign(theta) - c_stop thetadot   while |theta| > theta_stop
+  tau_stop = -k_stop (|theta| - theta_stop) sign(theta) - c_stop thetadot
+             (only while |theta| > theta_stop)
 """
 
 from typing import Callable, Optional, Tuple

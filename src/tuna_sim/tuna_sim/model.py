@@ -7,7 +7,8 @@ the angle of link k relative to body k-1. Generalised speeds u = qdot.
 
 Geometry (every segment frame has x pointing forward along the spine):
   joint 1 at the head's rear end:      p_1 = r_0 - (l_0 / 2) e(psi)
-  link k from joint k backwards:       c_k = p_k - (l_k / 2) e(phi_k),  p_{k+1} = p_k - l_k e(phi_k)
+  link k from joint k backwards:       c_k = p_k - (l_k / 2) e(phi_k)
+                                       p_{k+1} = p_k - l_k e(phi_k)
   fin from p_{n+1} backwards:          c_f = p_{n+1} - (l_f / 2) e(phi_n)
 with phi_k = psi + theta_1 + ... + theta_k and e(phi) = (cos phi, sin phi).
 
@@ -218,6 +219,17 @@ class ChainModel:
         force[3:] += tau
         qext = jr[:, :3].T @ ext.ravel()
         return force, qext
+
+    def cached_com(self) -> np.ndarray:
+        """Centre of mass (world, m) at the q of the last :meth:`prepare` call."""
+        return self.mass @ self._pts[1] / self.total_mass
+
+    def cached_com_velocity(self, u: np.ndarray) -> np.ndarray:
+        """CoM velocity (world, m/s) at the last prepared q: sum_b m_b R_b v_b / m."""
+        v = (self._jr @ u).reshape(self.nb, 3)
+        c, s = self._pts[3]
+        return np.array([self.mass @ (c * v[:, 0] - s * v[:, 1]),
+                         self.mass @ (s * v[:, 0] + c * v[:, 1])]) / self.total_mass
 
     def _fin_force(self, fvx: float, fvy: float, g: np.ndarray) -> None:
         """Add fin lift and drag (fin frame) to row -1 of ``g``.

@@ -148,7 +148,8 @@ class FinParams:
     With fin-point velocity v (speed U) and angle of attack alpha = atan2(v_y, v_x) in the fin
     frame:
       lift  L = 1/2 rho A U^2 C_L(alpha), perpendicular to v,  C_L = k_lift sin(2 alpha)
-      drag  D = 1/2 rho A U^2 C_D(alpha), opposite to v,       C_D = c_d0 + k_drag (1 - cos 2 alpha)
+      drag  D = 1/2 rho A U^2 C_D(alpha), opposite to v,
+            C_D = c_d0 + k_drag (1 - cos 2 alpha)
     acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
     the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
 

@@ -20,13 +20,16 @@ Joint modes:
           M_bb udot_b = Q_b - M_bj thetaddot (partitioned Kane equations).
 
 State vector: [base coordinates, (theta), base momenta, (thetadot), (currents)], the
-bracketed parts only in 'em' mode; base = (x, y, psi) in water, (psi) on the pivot.
+bracketed parts only in 'em' mode; base = (x_com, y_com, psi) in water, (psi) on the pivot.
+The water state integrates the robot's CoM position (rigid masses) instead of the head's;
+the head position is recovered from the shape, x = x_com - com_offset(psi, theta).
 Base momenta p_b = dT/du_b (kinetic energy T incl. added mass) replace the base speeds:
 T does not depend on the base coordinates (translation/rotation invariance), so
 dp_b/dt = Q_ext,b, the external (fluid) generalised force alone. With the fluid off this is
 exactly zero, so RK4 conserves the linear and angular momentum to round-off whatever the
-stiffness of the internal (joint, stop, coil) dynamics. Joint accelerations come from the
-full Kane system M udot = Q.
+stiffness of the internal (joint, stop, coil) dynamics, and the CoM velocity evaluated at
+every RK4 stage is exactly zero, so the integrated CoM stays put to round-off as well.
+Joint accelerations come from the full Kane system M udot = Q.
 """
 
 import math
@@ -40,8 +43,8 @@ from .params import FishParams
 from .sensors import SensorModel, SensorReading
 
 
-PrescribedArg = Union[None, Prescription, Tuple[Sequence[float], Sequence[float],
-                                                 Sequence[float]]]
+HeldSetPoint = Tuple[Sequence[float], Sequence[float], Sequence[float]]
+PrescribedArg = Union[None, Prescription, HeldSetPoint]
 
 
 class FishSimulator:
@@ -88,14 +91,16 @@ class FishSimulator:
         pivot at the origin (head CoM at (d, 0)). Time, currents and sensor RNG reset."""
         self._k = 0
         self._y = np.zeros(self._size)
+        if self._nb == 3:
+            self._y[:2] = self.model.com(np.zeros(self.nq))
         self._volts = np.zeros(self.n)
         self._presc: Prescription = held_prescription(0.0, np.zeros(self.n), np.zeros(self.n),
                                                       np.zeros(self.n))
         self.em.set_mode('cruise')
         self.sensors.reset(self.seed)
 
-    def _full(self, t: float, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                       np.ndarray, Optional[np.ndarray]]:
+    def _full(self, t: float, y: np.ndarray
+              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
         """Full q, u, M(q), the reduced-to-full map B and Bdot u_r (None in water).
 
         Base speeds come from the base momenta: water M_bb u_b = p_b - M_bj thetadot;
@@ -115,8 +120,15 @@ class FishSimulator:
         pb = y[nr:nr + nb]
         bdu = None
         if nb == 3:
-            q[:3] = y[:3]
+            # Integrated position is the CoM; J and M are translation invariant, so prepare
+            # with the head at the origin and shift afterwards.
+            q[0] = 0.0
+            q[1] = 0.0
+            q[2] = y[2]
             mass = self.model.prepare(q)
+            off = self.model.cached_com()
+            q[0] = y[0] - off[0]
+            q[1] = y[1] - off[1]
             u[:3] = np.linalg.solve(mass[:3, :3], pb - mass[:3, 3:] @ u[3:])
         else:
             psi = y[0]
@@ -163,6 +175,14 @@ class FishSimulator:
             return qext
         return np.array([self._B[:3, 0] @ qext - self._pivot_damping * u[2]])
 
+    def _base_rates(self, u: np.ndarray, dy: np.ndarray) -> None:
+        """Rates of the integrated base coordinates: (CoM velocity, psidot) or psidot."""
+        if self._nb == 3:
+            dy[:2] = self.model.cached_com_velocity(u)
+            dy[2] = u[2]
+        else:
+            dy[0] = u[2]
+
     def _deriv_em(self, t: float, y: np.ndarray) -> np.ndarray:
         nr = self._nr
         nb = self._nb
@@ -171,7 +191,7 @@ class FishSimulator:
         tau, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
         force, qext = self.model.forces(u, tau)
         dy = np.empty(self._size)
-        dy[:nb] = u[2:3] if nb == 1 else u[:3]
+        self._base_rates(u, dy)
         dy[nb:nr] = u[3:]
         dy[nr:nr + nb] = self._pdot(u, qext)
         dy[nr + nb:2 * nr] = self._accel(u, mass, force, bmat, bdu, None)[nb:]
@@ -183,7 +203,7 @@ class FishSimulator:
         q, u, mass, bmat, bdu = self._full(t, y)
         qext = self.model.forces(u, self._zero_tau)[1]
         dy = np.empty(self._size)
-        dy[:nb] = u[2:3] if nb == 1 else u[:3]
+        self._base_rates(u, dy)
         dy[nb:] = self._pdot(u, qext)
         return dy
 
@@ -260,11 +280,15 @@ class FishSimulator:
 
     def joint_angles(self) -> np.ndarray:
         """theta_1..theta_n (rad)."""
-        return self.state()[0][3:]
+        if self._ideal:
+            return np.array(self._presc(self.t)[0], dtype=float)
+        return self._y[self._nb:self._nr].copy()
 
     def joint_velocities(self) -> np.ndarray:
         """thetadot_1..thetadot_n (rad/s)."""
-        return self.state()[1][3:]
+        if self._ideal:
+            return np.array(self._presc(self.t)[1], dtype=float)
+        return self._y[self._nr + self._nb:2 * self._nr].copy()
 
     def currents(self) -> np.ndarray:
         """Bridge currents (A); zeros in ideal mode."""
