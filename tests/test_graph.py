@@ -213,3 +213,12 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_recording(runs_dir):
     assert 'Closed:           yes' in info
     left = subprocess.run(['pgrep', '-f', f'params-file {run_dir}'], capture_output=True)
     assert left.stdout == b'', 'nodes left running after Ctrl-C'
+
+
+def test_two_lockstep_runs_with_the_same_seed_record_the_same_bytes(default_run, runs_dir):
+    tuna('run', '--duration', 3, '--name', 'again', '--runs-dir', runs_dir,
+         '--domain-id', next_domain(), '--no-status')
+    first = _mcap_by_topic(os.path.join(default_run[1], 'base.mcap'))
+    second = _mcap_by_topic(os.path.join(runs_dir, 'again', 'again.mcap'))
+    for topic in GRAPH_TOPICS:
+        assert first[topic] == second[topic], f'{topic} differs between two lockstep runs'

@@ -59,6 +59,7 @@ class CpgNode(Node):
         self.create_subscription(GaitCommandMsg, names.GAIT_COMMAND, self._on_command,
                                  qos.LATCHED)
         self._last_ns = None
+        self._last_msgs = []
         self._next_pub_ns = None
         self._period_ns = int(round(1e9 / self.rate))
         if self.get_parameter('use_sim_time').value:
@@ -127,11 +128,15 @@ class CpgNode(Node):
             samples = self.cpg.step((t_ns - self._last_ns) * 1e-9)
             self._last_ns = t_ns
         else:
-            return  # time went backwards or repeated: nothing to do for a repeated step
+            if t_ns == self._last_ns:
+                for pub, msg in zip(self.pubs, self._last_msgs):
+                    pub.publish(msg)  # a step published again: the same answer again
+            return
         if t_ns + self._period_ns // 2 < self._next_pub_ns:
             return
         self._next_pub_ns = max(self._next_pub_ns + self._period_ns, t_ns)
         sec, nsec = divmod(t_ns, 1_000_000_000)
+        self._last_msgs = []
         for pub, s in zip(self.pubs, samples):
             msg = JointReference(joint_index=s.joint, angle=s.angle, velocity=s.velocity,
                                  frequency=s.frequency_hz, amplitude=s.amplitude,
@@ -140,6 +145,7 @@ class CpgNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
             msg.header.frame_id = names.joint_name(s.joint)
             pub.publish(msg)
+            self._last_msgs.append(msg)
 
     def _publish_status(self) -> None:
         arr = DiagnosticArray()

@@ -60,6 +60,7 @@ class JointControllerNode(Node):
         self.angles: Dict[int, float] = {}
         self.refs: Dict[int, JointReference] = {}
         self.last_state_ns = None
+        self.last_cmd = None
         self.last_estimate_t = None
         self.stale = False
         self.cmd_pub = self.create_publisher(CoilCommand, names.coil_command(self.index),
@@ -98,6 +99,11 @@ class JointControllerNode(Node):
             self._control(t, None, msg)
 
     def _match(self, t: int) -> None:
+        if self.last_cmd is not None and t == self.last_state_ns:
+            if t in self.angles and t in self.refs:
+                del self.angles[t], self.refs[t]
+                self.cmd_pub.publish(self.last_cmd)  # a step published again
+            return
         if t in self.angles and t in self.refs:
             angle = self.angles.pop(t)
             ref = self.refs.pop(t)
@@ -128,6 +134,7 @@ class JointControllerNode(Node):
         cmd.header.stamp = ref.header.stamp
         cmd.header.frame_id = self.name
         self.cmd_pub.publish(cmd)
+        self.last_cmd = cmd
         est = out.estimate
         if est is not None and est.t != self.last_estimate_t:
             self.last_estimate_t = est.t

@@ -15,6 +15,7 @@ advancing at `duration` (0: never).
 
 import dataclasses
 import math
+import time
 from typing import Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -34,6 +35,10 @@ from .params import FishParams
 from .simulator import FishSimulator
 
 GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
+# Lockstep: a step still unanswered after this much wall time is published again, identically.
+# A sample can be lost while DDS endpoints are still matching; the others answer duplicates
+# with their cached answer, so a resend never changes a result.
+RESEND_AFTER_S = 0.25
 
 
 class SimNode(Node):
@@ -94,6 +99,10 @@ class SimNode(Node):
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         if self.timing == 'realtime':
             self.create_timer(self.period_ns * 1e-9, self._on_realtime_tick, clock=wall)
+        else:
+            self.create_timer(RESEND_AFTER_S / 2, self._resend_if_stalled, clock=wall)
+        self._sent = []
+        self._sent_wall = 0.0
         self.create_timer(1.0, self._publish_status, clock=wall)
         if autostart:
             self._start()
@@ -177,6 +186,17 @@ class SimNode(Node):
 
         return f
 
+    def _resend_if_stalled(self) -> None:
+        if not self.running or self.finished or not self._sent:
+            return
+        if time.monotonic() - self._sent_wall < RESEND_AFTER_S:
+            return
+        self.get_logger().warn(f'step {self.k} unanswered: publishing it again',
+                               throttle_duration_sec=2.0)
+        for pub, msg in self._sent:
+            pub.publish(msg)
+        self._sent_wall = time.monotonic()
+
     def _publish_state(self) -> None:
         t_ns = self._t_ns()
         sec, nsec = divmod(t_ns, 1_000_000_000)
@@ -210,6 +230,9 @@ class SimNode(Node):
         od.twist.twist.linear.x, od.twist.twist.linear.y = vx, vy
         od.twist.twist.angular.z = wz
         self.odom_pub.publish(od)
+        self._sent = [(self.clock_pub, c), (self.js_pub, js), (self.imu_pub, imu),
+                      (self.odom_pub, od)]
+        self._sent_wall = time.monotonic()
 
     def _publish_status(self) -> None:
         arr = DiagnosticArray()
