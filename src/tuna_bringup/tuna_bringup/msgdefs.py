@@ -7,7 +7,7 @@ nested type, depth first and once each, a separator line of 80 '=' and ``MSG: pk
 import importlib
 import os
 import re
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 PRIMITIVES = {
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
@@ -49,19 +49,22 @@ def msg_text(type_name: str, search: Optional[Sequence[str]] = None) -> str:
     raise DefinitionNotFound(f'no definition of {pkg}/msg/{name} under AMENT_PREFIX_PATH')
 
 
+def _fields(text: str) -> Iterator[Tuple[str, bool]]:
+    """(type, is_array) of each field of a .msg text, in order; constants and comments skipped."""
+    for raw in text.splitlines():
+        line = raw.split('#', 1)[0].strip()
+        m = _FIELD.match(line) if line else None
+        if m is None:
+            continue
+        ftype, array, _, rest = m.groups()
+        if not rest.lstrip().startswith('='):
+            yield ftype, bool(array)
+
+
 def nested_types(text: str, pkg: str) -> List[str]:
     """Nested message types ('pkg/Type') used by the fields of a .msg text, in order."""
     out: List[str] = []
-    for raw in text.splitlines():
-        line = raw.split('#', 1)[0].strip()
-        if not line:
-            continue
-        m = _FIELD.match(line)
-        if not m:
-            continue
-        ftype, _, _, rest = m.groups()
-        if rest.lstrip().startswith('='):
-            continue  # a constant
+    for ftype, _ in _fields(text):
         if ftype in PRIMITIVES:
             continue
         if ftype == 'Header':
@@ -100,20 +103,8 @@ def first_field_is_stamp(type_name: str, search: Optional[Sequence[str]] = None)
     That holds when the first field is a std_msgs/Header or a builtin_interfaces/Time, so the
     message's own time can be read from the first 8 CDR bytes without deserializing.
     """
-    text = msg_text(type_name, search)
-    for raw in text.splitlines():
-        line = raw.split('#', 1)[0].strip()
-        if not line:
-            continue
-        m = _FIELD.match(line)
-        if not m:
-            continue
-        ftype, array, _, rest = m.groups()
-        if rest.lstrip().startswith('='):
-            continue
-        if array:
-            return False
-        return ftype in ('std_msgs/Header', 'Header', 'builtin_interfaces/Time')
+    for ftype, array in _fields(msg_text(type_name, search)):
+        return not array and ftype in ('std_msgs/Header', 'Header', 'builtin_interfaces/Time')
     return False
 
 

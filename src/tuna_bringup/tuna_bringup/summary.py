@@ -36,9 +36,8 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None
         span = (s.last_ns - s.first_ns) / 1e9 if s.count > 1 else 0.0
         out['rates_hz'][t] = (s.count - 1) / span if span > 0 else 0.0
     clocks = by_topic.get('/clock', [])
-    out['sim_duration_s'] = (_decode(clocks[-1:], 'rosgraph_msgs/msg/Clock')[0].clock.sec
-                             + _decode(clocks[-1:], 'rosgraph_msgs/msg/Clock')[0].clock.nanosec
-                             * 1e-9) if clocks else 0.0
+    last = _decode(clocks[-1:], 'rosgraph_msgs/msg/Clock')
+    out['sim_duration_s'] = (last[0].clock.sec + last[0].clock.nanosec * 1e-9) if last else 0.0
     odom = _decode(by_topic.get(f'{ns}/odom', []), 'nav_msgs/msg/Odometry')
     if odom:
         t = np.array([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom])

@@ -6,7 +6,6 @@ coil command with that stamp, so in lockstep the simulator gets exactly one answ
 If no joint state has arrived for stale_timeout of ROS time it commands 0 V and says so.
 """
 
-from dataclasses import dataclass
 import math
 from typing import Dict
 
@@ -16,25 +15,12 @@ from sensor_msgs.msg import JointState
 from tuna_common import names, qos
 from tuna_common.node_main import run
 from tuna_common.params import declare
+from tuna_cpg.cpg import JointReferenceSample
 from tuna_msgs.msg import CoilCommand, JointReference, SwingEstimate
 
 from .controller import JointControllerConfig, JointControllerCore
 
 MAX_PENDING = 200  # unmatched stamps kept while waiting for the other input
-
-
-@dataclass
-class Reference:
-    """The core's view of a tuna_msgs/JointReference (SI units, rad)."""
-
-    angle: float
-    velocity: float
-    frequency_hz: float
-    amplitude: float
-    offset: float
-    phase: float
-    phase_lag_rad: float
-    drive_mode: str
 
 
 class JointControllerNode(Node):
@@ -118,10 +104,11 @@ class JointControllerNode(Node):
                 del d[min(d)]
 
     def _control(self, t_ns: int, angle, ref: JointReference) -> None:
-        r = Reference(angle=ref.angle, velocity=ref.velocity, frequency_hz=ref.frequency,
-                      amplitude=ref.amplitude, offset=ref.offset, phase=ref.phase,
-                      phase_lag_rad=ref.phase_lag,
-                      drive_mode=names.drive_mode_name(min(ref.drive_mode, 1)))
+        r = JointReferenceSample(
+            angle=ref.angle, velocity=ref.velocity, frequency_hz=ref.frequency,
+            amplitude=ref.amplitude, offset=ref.offset, phase=ref.phase,
+            phase_lag_rad=ref.phase_lag,
+            drive_mode=names.drive_mode_name(min(ref.drive_mode, 1)), joint=self.index)
         ok = angle is not None and math.isfinite(angle)
         out = self.core.update(t_ns * 1e-9, angle if ok else None, r,
                                measured_stamp=t_ns * 1e-9 if ok else None)
