@@ -222,3 +222,34 @@ def test_two_lockstep_runs_with_the_same_seed_record_the_same_bytes(default_run,
     second = _mcap_by_topic(os.path.join(runs_dir, 'again', 'again.mcap'))
     for topic in GRAPH_TOPICS:
         assert first[topic] == second[topic], f'{topic} differs between two lockstep runs'
+
+
+def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):
+    _, run_dir = default_run
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    out = tmp_path / 'part' / 'part.mcap'
+    rec = subprocess.Popen(
+        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
+         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        tuna('replay', run_dir, '--topics', '/tuna/odom', '--start', 1.0, '--end', 2.0,
+             '--rate', 2, '--wait-for-subscribers', 30, env=env, timeout=120)
+        time.sleep(1.0)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        rec.wait(timeout=30)
+    got = _mcap_by_topic(str(out))
+    assert set(got) >= {'/tuna/odom', '/clock'}
+    assert not any(t.startswith('/tuna/joint') for t in got)
+    # 1 s of 100 Hz odometry, and /clock generated from the recorded time.
+    assert 95 <= len(got['/tuna/odom']) <= 102
+    assert len(got['/clock']) >= 90
+
+
+def test_invalid_run_flags_are_refused_before_anything_starts(runs_dir):
+    p = tuna('run', '--amplitudes', '0.5,0.5,0.1', '--offsets', '0.2,0,0', '--frequency',
+             'nan', '--name', 'refused', '--runs-dir', runs_dir, check=False, timeout=60)
+    assert p.returncode == 2
+    assert 'joint 1' in p.stderr and 'gait.frequency' in p.stderr
+    assert not os.path.exists(os.path.join(runs_dir, 'refused'))
