@@ -1,5 +1,6 @@
 """The one-screen summary of a run, computed from its recording (not from live data)."""
 
+from dataclasses import dataclass, field
 import math
 import os
 from typing import Any, Dict, List, Optional
@@ -8,7 +9,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 
 from .analysis import fit_swing, mean_speed, phase_lag, second_half
-from .bagfile import RecordingReader
+from .bagfile import RecordingInfo, RecordingReader
 from .msgdefs import message_class
 
 
@@ -17,49 +18,91 @@ def _decode(msgs, type_name: str) -> List[Any]:
     return [deserialize_message(m.data, cls) for m in msgs]
 
 
-def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None
-              ) -> Dict[str, Any]:
-    """Figures of a run: duration, message counts, mean speed, swing achieved vs commanded."""
-    ns = (namespace or cfg.get('namespace', '/tuna')).rstrip('/')
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+@dataclass
+class RunData:
+    """Time series of a recorded run (s, rad, m, m/s, V), from the message stamps."""
+
+    info: RecordingInfo
+    sim_end_s: float = 0.0
+    odom_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    odom_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    odom_vx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    joint_names: List[str] = field(default_factory=list)
+    joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    ref_t: Dict[int, np.ndarray] = field(default_factory=dict)
+    ref_angle: Dict[int, np.ndarray] = field(default_factory=dict)
+    coil_t: Dict[int, np.ndarray] = field(default_factory=dict)
+    coil_v: Dict[int, np.ndarray] = field(default_factory=dict)
+    estimates: Dict[int, list] = field(default_factory=dict)
+
+
+def load_run(path: str, namespace: str = '/tuna') -> RunData:
+    """Read and decode the graph's topics of a recording once."""
+    ns = namespace.rstrip('/')
     reader = RecordingReader(path)
     by_topic: Dict[str, list] = {}
     for m in reader.messages():
         by_topic.setdefault(m.topic, []).append(m)
-    info = reader.info
+    d = RunData(reader.info)
+    last = _decode(by_topic.get('/clock', [])[-1:], 'rosgraph_msgs/msg/Clock')
+    d.sim_end_s = _t(last[0].clock) if last else 0.0
+    odom = _decode(by_topic.get(f'{ns}/odom', []), 'nav_msgs/msg/Odometry')
+    if odom:
+        d.odom_t = np.array([_t(o.header.stamp) for o in odom])
+        d.odom_xy = np.array([(o.pose.pose.position.x, o.pose.pose.position.y) for o in odom])
+        d.odom_vx = np.array([o.twist.twist.linear.x for o in odom])
+    js = _decode(by_topic.get(f'{ns}/joint_states', []), 'sensor_msgs/msg/JointState')
+    if js:
+        d.joint_names = list(js[0].name)
+        d.joint_t = np.array([_t(m.header.stamp) for m in js])
+        d.joint_pos = np.array([list(m.position) for m in js])
+    for i in range(1, len(d.joint_names) + 1):
+        refs = _decode(by_topic.get(f'{ns}/joint{i}/reference', []),
+                       'tuna_msgs/msg/JointReference')
+        d.ref_t[i] = np.array([_t(r.header.stamp) for r in refs])
+        d.ref_angle[i] = np.array([r.angle for r in refs])
+        coils = _decode(by_topic.get(f'{ns}/joint{i}/coil_command', []),
+                        'tuna_msgs/msg/CoilCommand')
+        d.coil_t[i] = np.array([_t(c.header.stamp) for c in coils])
+        d.coil_v[i] = np.array([c.voltage for c in coils])
+        d.estimates[i] = _decode(by_topic.get(f'{ns}/joint{i}/swing_estimate', []),
+                                 'tuna_msgs/msg/SwingEstimate')
+    return d
+
+
+def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
+              data: Optional[RunData] = None) -> Dict[str, Any]:
+    """Figures of a run: duration, message counts, mean speed, swing achieved vs commanded."""
+    d = data or load_run(path, namespace or cfg.get('namespace', '/tuna'))
+    info = d.info
     out: Dict[str, Any] = {
         'recording': info.path,
         'closed': info.closed,
         'counts': {t: s.count for t, s in sorted(info.topics.items())},
         'rates_hz': {},
+        'sim_duration_s': d.sim_end_s,
     }
     for t, s in info.topics.items():
         span = (s.last_ns - s.first_ns) / 1e9 if s.count > 1 else 0.0
         out['rates_hz'][t] = (s.count - 1) / span if span > 0 else 0.0
-    clocks = by_topic.get('/clock', [])
-    last = _decode(clocks[-1:], 'rosgraph_msgs/msg/Clock')
-    out['sim_duration_s'] = (last[0].clock.sec + last[0].clock.nanosec * 1e-9) if last else 0.0
-    odom = _decode(by_topic.get(f'{ns}/odom', []), 'nav_msgs/msg/Odometry')
-    if odom:
-        t = np.array([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom])
-        x = np.array([o.pose.pose.position.x for o in odom])
-        y = np.array([o.pose.pose.position.y for o in odom])
-        h = second_half(t)
-        out['mean_speed_mps'] = mean_speed(t[h], x[h], y[h])
-        out['distance_m'] = float(math.hypot(x[-1] - x[0], y[-1] - y[0]))
-    else:
-        out['mean_speed_mps'] = float('nan')
+    out['mean_speed_mps'] = float('nan')
+    if d.odom_t.size:
+        h = second_half(d.odom_t)
+        out['mean_speed_mps'] = mean_speed(d.odom_t[h], d.odom_xy[h, 0], d.odom_xy[h, 1])
+        out['distance_m'] = float(np.hypot(*(d.odom_xy[-1] - d.odom_xy[0])))
     gait = cfg['gait']
     f = float(gait['frequency'])
     lag_cmd = float(gait['phase_lag_pi']) * math.pi
-    js = _decode(by_topic.get(f'{ns}/joint_states', []), 'sensor_msgs/msg/JointState')
     joints = []
-    if js and f > 0:
-        t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in js])
-        h = second_half(t)
-        fits = []
-        for i, name in enumerate(js[0].name):
-            theta = np.array([m.position[i] for m in js])
-            fits.append(fit_swing(t[h], theta[h], f))
+    if d.joint_t.size and f > 0:
+        h = second_half(d.joint_t)
+        fits = [fit_swing(d.joint_t[h], d.joint_pos[h, i], f)
+                for i in range(len(d.joint_names))]
         for i, fit in enumerate(fits):
             row = {'joint': i + 1,
                    'amplitude_cmd': float(gait['amplitudes'][i]),
