@@ -17,7 +17,7 @@ All lengths in m, masses in kg, areas in m^2, angles in rad, voltages in V, curr
 
 from dataclasses import dataclass, field, replace
 import math
-from typing import Tuple
+from typing import Tuple, Union
 
 
 @dataclass(frozen=True)
@@ -261,6 +261,56 @@ class PivotParams:
     inertia: float = 0.0
 
 
+PerJoint = Union[float, Tuple[float, ...]]
+
+
+def per_joint(value: PerJoint, n: int) -> Tuple[float, ...]:
+    """Broadcast a scalar, or check a per-joint tuple of length ``n`` (joint 1 first)."""
+    if isinstance(value, (int, float)):
+        return (float(value),) * n
+    out = tuple(float(v) for v in value)
+    if len(out) != n:
+        raise ValueError('expected %d per-joint values, got %d' % (n, len(out)))
+    return out
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """Disturbances of the EM joints for controller experiments (all off by default).
+
+    Joint torque additions on theta_k (N m), on top of :class:`EMJointParams`:
+      tau_k += offset_torque_k - extra_viscous_k thetadot - extra_coulomb_k tanh(thetadot / w_c)
+    (w_c = EMJointParams.w_coulomb). ``offset_torque`` models a constant bias such as a
+    magnetised housing part, a twisted cable or a buoyancy imbalance; the friction terms a
+    stiffer seal or fouled bearing. Each is a scalar (every joint) or an n-tuple.
+
+    Coil heating (``heating`` True), one lumped thermal state T_k (deg C) per joint:
+      C_th dT/dt = speedup * (i^2 R_eq(T) - (T - T_amb) / R_th)
+      R_eq(T) = R_eq (1 + alpha_r (T - T_amb))                        (copper)
+      k_t(T)  = k_t(theta) (1 - alpha_kt (T - T_amb)),  k_e = k_t     (NdFeB remanence)
+    i^2 R_eq is the total coil loss in either drive mode (burst: two coils of R with i/2).
+    Values: the coil of :class:`EMJointParams` (~300 turns of 0.5 mm wire, ~25 m, 2.4 ohm)
+    holds ~44 g of copper: C_th = 0.044 kg * 385 J/(kg K) ~ 17 J/K. R_th = 5 K/W is a
+    project estimate for a potted coil in a thin shell in water (tau_th = R_th C_th ~ 85 s).
+    alpha_r = 0.00393 /K (copper at 20 deg C); alpha_kt = 0.0012 /K (reversible remanence
+    coefficient of sintered NdFeB, -0.11 to -0.12 %/K in N-grade data sheets).
+    ``speedup`` > 1 compresses the thermal time scale (multiplies dT/dt) so that minutes of
+    heating show up in seconds of simulation; 1 is physical. Heating is a state of the 'em'
+    joints only (ideal joints have no coils). T starts at T_amb on reset.
+    """
+
+    offset_torque: PerJoint = 0.0
+    extra_viscous: PerJoint = 0.0
+    extra_coulomb: PerJoint = 0.0
+    heating: bool = False
+    ambient_temp: float = 20.0
+    thermal_capacitance: float = 17.0
+    thermal_resistance: float = 5.0
+    alpha_resistance: float = 0.00393
+    alpha_kt: float = 0.0012
+    speedup: float = 1.0
+
+
 @dataclass(frozen=True)
 class FishParams:
     """All parameters of the simulated robot."""
@@ -271,6 +321,7 @@ class FishParams:
     joint: EMJointParams = field(default_factory=EMJointParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     pivot: PivotParams = field(default_factory=PivotParams)
+    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
 
     @property
     def n_joints(self) -> int:
@@ -284,3 +335,7 @@ class FishParams:
     def without_fluid(self) -> 'FishParams':
         """Copy with every fluid force switched off."""
         return replace(self, fluid=replace(self.fluid, enabled=False))
+
+    def with_disturbance(self, **changes: object) -> 'FishParams':
+        """Copy with fields of :class:`DisturbanceParams` changed."""
+        return replace(self, disturbance=replace(self.disturbance, **changes))

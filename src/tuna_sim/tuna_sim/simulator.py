@@ -19,8 +19,9 @@ Joint modes:
   'ideal' joints follow a prescription exactly; only the head (base) is integrated,
           M_bb udot_b = Q_b - M_bj thetaddot (partitioned Kane equations).
 
-State vector: [base coordinates, (theta), base momenta, (thetadot), (currents)], the
-bracketed parts only in 'em' mode; base = (x_com, y_com, psi) in water, (psi) on the pivot.
+State vector: [base coordinates, (theta), base momenta, (thetadot), (currents),
+(coil temperatures)], the bracketed parts only in 'em' mode (temperatures stay at ambient
+unless DisturbanceParams.heating); base = (x_com, y_com, psi) in water, (psi) on the pivot.
 The water state integrates the robot's CoM position (rigid masses) instead of the head's;
 the head position is recovered from the shape, x = x_com - com_offset(psi, theta).
 Base momenta p_b = dT/du_b (kinetic energy T incl. added mass) replace the base speeds:
@@ -30,16 +31,25 @@ exactly zero, so RK4 conserves the linear and angular momentum to round-off what
 stiffness of the internal (joint, stop, coil) dynamics, and the CoM velocity evaluated at
 every RK4 stage is exactly zero, so the integrated CoM stays put to round-off as well.
 Joint accelerations come from the full Kane system M udot = Q.
+
+Kernel: with numba installed (``kernel=None`` auto, True to require it, False for the numpy
+path; the environment variable TUNA_SIM_KERNEL=0 turns the automatic choice off),
+:meth:`FishSimulator.step` integrates with the compiled kernel of
+:mod:`fastmodel` (the same equations and RK4 scheme, equal to the numpy path to round-off);
+ideal-joint prescriptions are then evaluated at every RK4 stage time before the call
+(vectorised when the callable has ``vectorized = True``, as :func:`joints.travelling_wave`).
 """
 
 import math
+import os
 from typing import Callable, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from . import fastmodel
 from .joints import EMJoints, held_prescription, Prescription
 from .model import ChainModel
-from .params import FishParams
+from .params import DisturbanceParams, FishParams
 from .sensors import SensorModel, SensorReading
 
 
@@ -51,7 +61,8 @@ class FishSimulator:
     """Planar tuna simulator: ``step`` integrates, read-outs report the current state."""
 
     def __init__(self, params: Optional[FishParams] = None, joints: str = 'em',
-                 env: str = 'water', seed: int = 0, dt: float = 0.001) -> None:
+                 env: str = 'water', seed: int = 0, dt: float = 0.001,
+                 kernel: Optional[bool] = None) -> None:
         if joints not in ('em', 'ideal'):
             raise ValueError("joints must be 'em' or 'ideal'")
         if env not in ('water', 'air-pivot'):
@@ -65,7 +76,7 @@ class FishSimulator:
         self.model = ChainModel(model_params)
         self.n = self.model.n
         self.nq = self.model.nq
-        self.em = EMJoints(self.params.joint, self.n)
+        self.em = EMJoints(self.params.joint, self.n, self.params.disturbance)
         self.sensors = SensorModel(self.params.sensors, seed)
         self._nb = 3 if env == 'water' else 1
         self._pivot_d = self.model.straight_cg_offset()
@@ -74,7 +85,7 @@ class FishSimulator:
         self._ideal = joints == 'ideal'
         nr = self._nb + (0 if self._ideal else self.n)
         self._nr = nr
-        self._size = 2 * nr + (0 if self._ideal else self.n)
+        self._size = 2 * nr + (0 if self._ideal else 2 * self.n)
         self._deriv = self._deriv_ideal if self._ideal else self._deriv_em
         self._zero_tau = np.zeros(self.n)
         self._B = np.zeros((self.nq, self._nb + self.n))
@@ -83,16 +94,36 @@ class FishSimulator:
             self._B[:3, :3] = np.eye(3)
         else:
             self._B[2, 0] = 1.0
+        if kernel and not fastmodel.AVAILABLE:
+            raise RuntimeError('the compiled kernel needs numba')
+        if kernel is None:
+            kernel = fastmodel.AVAILABLE and os.environ.get('TUNA_SIM_KERNEL', '1') != '0'
+        self.uses_kernel = bool(kernel)
+        if env == 'water':
+            self._k_bt, self._k_sc = fastmodel.pack_model(self.model)
+        else:
+            self._k_bt, self._k_sc = fastmodel.pack_model(
+                self.model, self._pivot_d, self._pivot_damping, self._pivot_inertia)
+        self._k_key: Optional[tuple] = None
+        self._k_dummy = np.zeros((1, 3, self.n))
         self.reset()
+        if self.uses_kernel:
+            # Load (or compile) the kernel now, not on the first step of a real-time loop.
+            self._step_kernel(0)
+            self.state()
 
     # ------------------------------------------------------------------ state handling
     def reset(self) -> None:
         """Straight, resting fish; water: head CoM at the origin heading +x; air-pivot:
         pivot at the origin (head CoM at (d, 0)). Time, currents and sensor RNG reset."""
         self._k = 0
+        self._energy = np.zeros(1)
+        self._stage_power = 0.0
         self._y = np.zeros(self._size)
         if self._nb == 3:
             self._y[:2] = self.model.com(np.zeros(self.nq))
+        if not self._ideal:
+            self._y[2 * self._nr + self.n:] = self.params.disturbance.ambient_temp
         self._volts = np.zeros(self.n)
         self._presc: Prescription = held_prescription(0.0, np.zeros(self.n), np.zeros(self.n),
                                                       np.zeros(self.n))
@@ -183,19 +214,38 @@ class FishSimulator:
         else:
             dy[0] = u[2]
 
+    def set_disturbance(self, disturbance: DisturbanceParams) -> None:
+        """Replace the disturbance parameters from now on (state, incl. temperatures, kept).
+
+        Switching heating on starts from the current temperature state (ambient if it was
+        off all along)."""
+        from dataclasses import replace
+        self.params = replace(self.params, disturbance=disturbance)
+        self.em.set_disturbance(disturbance)
+        self._k_key = None
+
+    @property
+    def disturbance(self) -> DisturbanceParams:
+        """Disturbance parameters in use."""
+        return self.params.disturbance
+
     def _deriv_em(self, t: float, y: np.ndarray) -> np.ndarray:
         nr = self._nr
         nb = self._nb
+        n = self.n
         q, u, mass, bmat, bdu = self._full(t, y)
-        cur = y[2 * nr:]
-        tau, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
+        cur = y[2 * nr:2 * nr + n]
+        temp = y[2 * nr + n:]
+        tau, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts, temp)
+        self._stage_power = float(self.em.terminal_voltage(q[3:], u[3:], cur, didt, temp) @ cur)
         force, qext = self.model.forces(u, tau)
         dy = np.empty(self._size)
         self._base_rates(u, dy)
         dy[nb:nr] = u[3:]
         dy[nr:nr + nb] = self._pdot(u, qext)
         dy[nr + nb:2 * nr] = self._accel(u, mass, force, bmat, bdu, None)[nb:]
-        dy[2 * nr:] = didt
+        dy[2 * nr:2 * nr + n] = didt
+        dy[2 * nr + n:] = self.em.thermal_rate(cur, temp)
         return dy
 
     def _deriv_ideal(self, t: float, y: np.ndarray) -> np.ndarray:
@@ -238,6 +288,11 @@ class FishSimulator:
                 if v.shape != (self.n,):
                     raise ValueError('expected %d voltages' % self.n)
                 self._volts = self.em.clamp_voltage(v)
+        if nsteps == 0:
+            return
+        if self.uses_kernel:
+            self._step_kernel(nsteps)
+            return
         f = self._deriv
         h = self.dt
         y = self._y
@@ -245,12 +300,55 @@ class FishSimulator:
         for k in range(k0, k0 + nsteps):
             t = k * h
             k1 = f(t, y)
+            p1 = self._stage_power
             k2 = f(t + 0.5 * h, y + 0.5 * h * k1)
+            p2 = self._stage_power
             k3 = f(t + 0.5 * h, y + 0.5 * h * k2)
+            p3 = self._stage_power
             k4 = f(t + h, y + h * k3)
+            self._energy[0] += (h / 6.0) * (p1 + 2.0 * (p2 + p3) + self._stage_power)
             y = y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         self._y = y
         self._k = k0 + nsteps
+
+    def _kernel_joint_tables(self) -> Tuple[np.ndarray, np.ndarray]:
+        key = (self.em.mode, self.em.d)
+        if self._k_key != key:
+            self._k_em, self._k_jt = fastmodel.pack_joints(self.em)
+            self._k_key = key
+        return self._k_em, self._k_jt
+
+    def prescription_table(self, times: np.ndarray) -> np.ndarray:
+        """(m, 3, n) table of the ideal prescription (theta, thetadot, thetaddot) at times."""
+        f = self._presc
+        if getattr(f, 'vectorized', False):
+            th, thd, thdd = f(times)
+            out = np.empty((times.size, 3, self.n))
+            out[:, 0] = th
+            out[:, 1] = thd
+            out[:, 2] = thdd
+            return out
+        out = np.empty((times.size, 3, self.n))
+        for j, t in enumerate(times):
+            th, thd, thdd = f(float(t))
+            out[j, 0] = th
+            out[j, 1] = thd
+            out[j, 2] = thdd
+        return out
+
+    def _step_kernel(self, nsteps: int) -> None:
+        h = self.dt
+        em, jt = self._kernel_joint_tables()
+        if self._ideal:
+            times = (2 * self._k + np.arange(2 * nsteps + 1)) * (0.5 * h)
+            presc = self.prescription_table(times)
+        else:
+            presc = self._k_dummy
+        self._y = fastmodel.integrate(self._y, nsteps, h, self.n, self._nb == 3, self._ideal,
+                                      self._k_bt, self._k_sc, em, jt,
+                                      np.ascontiguousarray(self._volts, dtype=float), presc,
+                                      self._energy)
+        self._k += nsteps
 
     @property
     def t(self) -> float:
@@ -260,6 +358,15 @@ class FishSimulator:
     # ------------------------------------------------------------------ read-outs
     def state(self) -> Tuple[np.ndarray, np.ndarray]:
         """Full generalised coordinates q and speeds u (copies)."""
+        if self.uses_kernel:
+            if self._ideal:
+                th, thd, _ = self._presc(self.t)
+                th = np.asarray(th, dtype=float)
+                thd = np.asarray(thd, dtype=float)
+            else:
+                th = thd = self._zero_tau
+            return fastmodel.full_state(self._y, self.n, self._nb == 3, self._ideal,
+                                        self._k_bt, self._k_sc, th, thd)
         q, u = self._full(self.t, self._y)[:2]
         return q.copy(), u.copy()
 
@@ -270,7 +377,8 @@ class FishSimulator:
             tau = self._zero_tau
             thdd = self._presc(self.t)[2]
         else:
-            tau = self.em.evaluate(q[3:], u[3:], self.currents(), self._volts)[0]
+            tau = self.em.evaluate(q[3:], u[3:], self.currents(), self._volts,
+                                   self.coil_temperatures())[0]
             thdd = None
         force = self.model.forces(u, tau)[0]
         ud = bmat @ self._accel(u, mass, force, bmat, bdu, thdd)
@@ -294,13 +402,24 @@ class FishSimulator:
         """Bridge currents (A); zeros in ideal mode."""
         if self._ideal:
             return np.zeros(self.n)
-        return self._y[2 * self._nr:].copy()
+        return self._y[2 * self._nr:2 * self._nr + self.n].copy()
+
+    def coil_temperatures(self) -> np.ndarray:
+        """Coil temperatures T_k (deg C); ambient in ideal mode or without heating."""
+        if self._ideal:
+            return np.full(self.n, self.params.disturbance.ambient_temp)
+        return self._y[2 * self._nr + self.n:].copy()
+
+    def torque_constants(self) -> np.ndarray:
+        """Present torque constants k_t(theta, T) of the drive mode in use (N m/A)."""
+        return self.em.torque_constant(self.joint_angles(), self.coil_temperatures())
 
     def joint_torques(self) -> np.ndarray:
         """Joint torques (N m): EM + friction + stops, or those the ideal joints need."""
         q, u = self.state()
         if not self._ideal:
-            return self.em.evaluate(q[3:], u[3:], self.currents(), self._volts)[0]
+            return self.em.evaluate(q[3:], u[3:], self.currents(), self._volts,
+                                    self.coil_temperatures())[0]
         ud = self.accelerations()
         mass, force = self.model.dynamics(q, u, self._zero_tau)
         return mass[3:] @ ud - force[3:]
@@ -335,8 +454,31 @@ class FishSimulator:
             return 0.0
         q, u = self.state()
         cur = self.currents()
-        _, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts)
-        return float(self.em.terminal_voltage(q[3:], u[3:], cur, didt) @ cur)
+        temp = self.coil_temperatures()
+        _, didt = self.em.evaluate(q[3:], u[3:], cur, self._volts, temp)
+        return float(self.em.terminal_voltage(q[3:], u[3:], cur, didt, temp) @ cur)
+
+    def electrical_energy(self) -> float:
+        """Electrical energy drawn by the coils since reset (J), integral of sum V_k i_k dt
+        by the RK4 quadrature of the steps; 0 with ideal joints."""
+        return float(self._energy[0])
+
+    def observe(self) -> np.ndarray:
+        """Kinematic snapshot (10,), world frame: CoM x, y; head x, y, psi; head tip x, y;
+        caudal fin tip x, y (m, rad); head speed along its heading (m/s)."""
+        if self.uses_kernel:
+            if self._ideal:
+                th, thd, _ = self._presc(self.t)
+                th = np.asarray(th, dtype=float)
+                thd = np.asarray(thd, dtype=float)
+            else:
+                th = thd = self._zero_tau
+            return fastmodel.observe(self._y, self.n, self._nb == 3, self._ideal, self._k_bt,
+                                     self._k_sc, th, thd)
+        q, u = self.state()
+        c, s = math.cos(q[2]), math.sin(q[2])
+        return np.concatenate([self.model.com(q), q[:3], self.model.head_tip(q),
+                               self.model.tail_tip(q), [c * u[0] + s * u[1]]])
 
     def com_position(self) -> np.ndarray:
         """Centre of mass of the robot (world, m)."""

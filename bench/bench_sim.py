@@ -1,0 +1,104 @@
+"""Simulator benchmarks: wall time, real-time factor, step-size convergence, joint-count
+scaling, grid time and the numpy-vs-kernel ratio, all measured in this one run.
+
+    scripts/with-env python bench/bench_sim.py [--quick]
+
+Every figure is printed with what it was measured on; nothing is asserted. The machine may be
+shared: run it twice and compare before trusting a ratio.
+"""
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim'))
+
+from tuna_sim.joints import travelling_wave  # noqa: E402
+from tuna_sim.params import FishParams  # noqa: E402
+from tuna_sim.simulator import FishSimulator  # noqa: E402
+from tuna_sim import sweep  # noqa: E402
+
+FIG17 = (3.0, 0.3 * math.pi, (0.26, 0.26, 0.12))
+
+
+def em_run(duration: float, dt: float, n: int = 3, kernel=None) -> tuple:
+    """EM joints, PD voltage servo on the Fig. 17 wave, inputs changing every 10 ms.
+    Returns (wall s, mean CoM speed over the second half m/s)."""
+    p = FishParams().with_n_joints(n)
+    sim = FishSimulator(p, joints='em', dt=dt, kernel=kernel)
+    f, lag, amps = FIG17
+    a = np.interp(np.linspace(0, 1, n), np.linspace(0, 1, 3), amps)
+    gait = travelling_wave(f, a, lag * 3 / n, ramp=0.5)
+    steps = int(round(duration / 0.01))
+    x_half = None
+    t0 = time.perf_counter()
+    for k in range(steps):
+        ref, refd, _ = gait(sim.t)
+        v = 20.0 * (ref - sim.joint_angles()) + 0.2 * (refd - sim.joint_velocities()) \
+            + 0.3 * refd
+        sim.step(0.01, voltages=v)
+        if k == steps // 2 - 1:
+            x_half = sim.observe()[0]
+    wall = time.perf_counter() - t0
+    return wall, (sim.observe()[0] - x_half) / (0.5 * duration)
+
+
+def ideal_speed(dt: float, duration: float = 10.0) -> float:
+    cfg = sweep.SweepConfig(duration=duration, dt=dt)
+    return sweep.run_cell(3.0, 0.3, cfg)['speed_mps']
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--quick', action='store_true', help='shorter runs')
+    a = ap.parse_args()
+    dur = 2.0 if a.quick else 10.0
+    print('load average at start: %.2f %.2f %.2f (2 cores)' % os.getloadavg())
+    em_run(0.1, 0.001)                               # load the kernels
+    print('\n== EM joints, PD on the Fig. 17 wave, inputs every 10 ms, %g s simulated ==' % dur)
+    walls = {}
+    for dt in (0.0005, 0.001, 0.002):
+        wall, v = em_run(dur, dt)
+        walls[dt] = wall
+        print('dt %.4f s: wall %.4f s, real-time factor %.0f, mean speed 2nd half %.4f m/s'
+              % (dt, wall, dur / wall, v))
+    print('\n== step-size convergence (speed at dt vs dt/2) ==')
+    for dt in (0.001, 0.002, 0.005):
+        s1, s2 = ideal_speed(dt, dur), ideal_speed(dt / 2, dur)
+        print('ideal Fig.17, dt %.4f: %.7f vs %.7f m/s -> %.2e %%'
+              % (dt, s1, s2, 100 * abs(s1 - s2) / abs(s2)))
+        e1 = em_run(dur, dt)[1]
+        e2 = em_run(dur, dt / 2)[1]
+        print('EM + PD Fig.17, dt %.4f: %.7f vs %.7f m/s -> %.2e %%'
+              % (dt, e1, e2, 100 * abs(e1 - e2) / abs(e2)))
+    print('\n== joint-count scaling (EM, dt 1 ms, %g s) ==' % dur)
+    base = None
+    for n in (3, 6, 12):
+        em_run(0.05, 0.001, n)
+        wall = em_run(dur, 0.001, n)[0]
+        base = base or wall
+        print('n = %2d: wall %.4f s, RTF %.0f, cost x%.2f of n = 3'
+              % (n, wall, dur / wall, wall / base))
+    print('\n== numpy vs kernel (EM, dt 1 ms, 1 s) ==')
+    wn = em_run(1.0, 0.001, kernel=False)[0]
+    wk = em_run(1.0, 0.001, kernel=True)[0]
+    print('numpy %.3f s (RTF %.1f), kernel %.4f s (RTF %.0f): ratio %.0fx'
+          % (wn, 1.0 / wn, wk, 1.0 / wk, wn / wk))
+    print('\n== 30-cell grid (1-5 Hz x 0-0.5 pi), %g s runs, 2 workers ==' % dur)
+    for joints in ('ideal', 'em'):
+        cfg = sweep.SweepConfig(duration=dur, joints=joints)
+        t0 = time.perf_counter()
+        sweep.run_grid([1, 2, 3, 4, 5], [0, 0.1, 0.2, 0.3, 0.4, 0.5], cfg, workers=2)
+        print('%s joints: %.2f s wall%s' % (
+            joints, time.perf_counter() - t0,
+            ' (CPG + 3 JointControllerCore in Python at 100 Hz)' if joints == 'em' else ''))
+    print('load average at end: %.2f %.2f %.2f' % os.getloadavg())
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

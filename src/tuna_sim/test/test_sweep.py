@@ -1,0 +1,69 @@
+"""Gait sweeps on the core: figures per cell and the paper's Fig. 17 / Fig. 18 trends."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from tuna_sim import sweep
+
+FREQS = [1.0, 2.0, 3.0, 4.0, 5.0]
+LAGS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+
+
+@pytest.fixture(scope='module')
+def grid():
+    # 6 s runs: the second half (3-6 s) is past the 2 s rise of the 3-5 Hz cells.
+    return sweep.run_grid(FREQS, LAGS, sweep.SweepConfig(duration=6.0), workers=2)
+
+
+def test_grid_columns_and_consistency(grid, tmp_path) -> None:
+    assert len(grid) == 30
+    for r in grid:
+        assert set(sweep.COLUMNS) <= set(r)
+        assert np.allclose([r['amplitude1_rad'], r['amplitude2_rad'], r['amplitude3_rad']],
+                           sweep.FIG17_AMPLITUDES, atol=4e-3)
+        if r['phase_lag_pi'] > 0:
+            assert abs(r['phase_lag12_pi'] - r['phase_lag_pi']) < 0.01
+            assert abs(r['phase_lag23_pi'] - r['phase_lag_pi']) < 0.01
+        assert 0.0 < r['swing_factor'] < 2.0
+        assert math.isnan(r['power_w'])
+    path = tmp_path / 'g.csv'
+    sweep.write_csv(grid, str(path))
+    rows = list(csv.DictReader(open(path)))
+    assert len(rows) == 30 and tuple(rows[0]) == sweep.COLUMNS
+
+
+def test_fig18_speed_rises_with_frequency_and_peaks_inside_phase_range(grid) -> None:
+    z = np.array([[r['speed_mps'] for r in grid if r['frequency_hz'] == f] for f in FREQS])
+    print('\nFig.18 grid (m/s), rows 1..5 Hz, columns 0..0.5 pi:\n%s' % np.round(z, 4))
+    assert np.all(np.diff(z, axis=0) > 0.0)
+    best = np.argmax(z, axis=1)
+    assert np.all((best > 0) & (best < len(LAGS) - 1))
+
+
+def test_fig17_speed_and_rise_time() -> None:
+    cfg = sweep.SweepConfig(duration=10.0)
+    run = sweep.simulate(3.0, 0.3, cfg)
+    fig = sweep.cell_figures(3.0, 0.3, run)
+    t, x = run['t'], run['obs'][:, 0]
+    # One-period (1/3 s) moving-window speed; rise = first time it reaches 90 % of 5-10 s mean.
+    w = int(round(100 / 3.0))
+    v = (x[w:] - x[:-w]) / (t[w:] - t[:-w])
+    tv = t[w:] - 0.5 * (t[w] - t[0])
+    mean = float((x[-1] - x[499]) / (t[-1] - t[499]))
+    rise = float(tv[np.argmax(v >= 0.9 * mean)])
+    print('\nFig.17 ideal: mean speed 5-10 s %.4f m/s, 90 %% rise at %.2f s (paper ~2 s), '
+          'Strouhal %.2f' % (mean, rise, fig['strouhal']))
+    assert abs(mean - 0.16) <= 0.02
+    assert abs(fig['speed_mps'] - mean) < 0.01
+    assert rise < 10.0
+
+
+def test_em_cell_runs_cpg_and_controllers_and_reports_power() -> None:
+    cfg = sweep.SweepConfig(duration=2.0, joints='em')
+    r = sweep.run_cell(2.0, 0.3, cfg)
+    print('\nem cell 2 Hz 0.3 pi, 2 s: %s' % {k: round(v, 4) for k, v in r.items()})
+    assert r['power_w'] > 0.1 and math.isfinite(r['power_w'])
+    assert r['amplitude1_rad'] > 0.05

@@ -1,0 +1,297 @@
+"""Gait sweeps on the simulator core (no ROS): one run per (frequency, phase lag) cell.
+
+Joints:
+  'ideal' the joints follow theta_k = A_k sin(2 pi f t - (k - 1) phi) exactly (0.5 s ramp).
+  'em'    the nodes' cores in one process: tuna_cpg.cpg.Cpg -> one
+          tuna_joint_control.controller.JointControllerCore per joint (its default servo,
+          open_loop unless told otherwise, fast estimator) at ``control_rate`` (100 Hz) on the
+          Hall readings of the simulator's sensor model -> coil voltages held over the
+          control period.
+
+Figures per cell, over the second half of the run [T/2, T] (samples at the control rate):
+  speed_mps          mean forward speed: CoM displacement along the mean heading / (T/2)
+  speed_bl_s         speed_mps / body length (m of the straight chain, head tip to fin tip)
+  amplitudeK_rad     half the peak-to-peak of joint angle k
+  phase_lagKL_pi     phase of joint K minus phase of joint L at the gait frequency (DFT),
+                     wrapped to (-pi, pi], in units of pi (positive: L lags K)
+  swing_factor       A_head / A_tail: half peak-to-peak of the lateral excursion of the head
+                     tip over that of the caudal fin tip; lateral = across the mean heading,
+                     linear drift removed (water) or the y coordinate (air-pivot)
+  strouhal           f * (fin-tip lateral peak-to-peak) / speed_mps
+  power_w            mean electrical input power sum V_k i_k (W), from the integrated energy;
+                     NaN for ideal joints (no coils)
+  cost_of_transport  power_w / (m g speed_mps) (m: robot mass, g = 9.81 m/s^2)
+
+:func:`run_grid` spreads the cells over worker processes (fork; the compiled kernel is shared).
+"""
+
+import csv
+import math
+import multiprocessing as mp
+import sys
+from dataclasses import dataclass, field, replace
+from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .joints import travelling_wave
+from .params import FishParams
+from .simulator import FishSimulator
+
+G = 9.81
+COLUMNS = ('frequency_hz', 'phase_lag_pi', 'speed_mps', 'speed_bl_s', 'amplitude1_rad',
+           'amplitude2_rad', 'amplitude3_rad', 'phase_lag12_pi', 'phase_lag23_pi',
+           'swing_factor', 'strouhal', 'power_w', 'cost_of_transport')
+FIG17_AMPLITUDES = (0.26, 0.26, 0.12)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Everything of a cell except (frequency, phase lag); SI units, rad."""
+
+    duration: float = 10.0
+    joints: str = 'ideal'
+    env: str = 'water'
+    bus_voltage: float = 13.5
+    amplitudes: Tuple[float, ...] = FIG17_AMPLITUDES
+    offsets: Optional[Tuple[float, ...]] = None
+    drive_mode: str = 'cruise'
+    dt: float = 0.001
+    control_rate: float = 100.0
+    ramp: float = 0.5
+    controller_mode: str = 'open_loop'
+    estimator: str = 'fast'
+    seed: int = 0
+    params: FishParams = field(default_factory=FishParams)
+
+
+def _em_stack(cfg: SweepConfig, freq: float, lag: float, n: int):
+    from tuna_cpg.cpg import Cpg, CpgConfig, GaitCommand
+    from tuna_joint_control.controller import JointControllerConfig, JointControllerCore
+    cpg = Cpg(CpgConfig(n_joints=n))
+    offs = tuple(cfg.offsets) if cfg.offsets is not None else (0.0,) * n
+    cpg.set_command(GaitCommand(freq, lag, tuple(cfg.amplitudes), offs, cfg.drive_mode))
+    ctrls = [JointControllerCore(JointControllerConfig(
+        mode=cfg.controller_mode, estimator=cfg.estimator, bus_voltage=cfg.bus_voltage))
+        for _ in range(n)]
+    return cpg, ctrls
+
+
+def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
+             ) -> Dict[str, np.ndarray]:
+    """Run one cell; returns time series at the control rate: t (s), obs (m, 10) of
+    :meth:`FishSimulator.observe`, theta (m, n) (rad), energy (m,) (J)."""
+    params = cfg.params
+    if cfg.joints == 'em':
+        params = replace(params, joint=replace(params.joint, v_bus=cfg.bus_voltage))
+    sim = FishSimulator(params, joints=cfg.joints, env=cfg.env, seed=cfg.seed, dt=cfg.dt)
+    n = sim.n
+    lag = phase_lag_pi * math.pi
+    period = 1.0 / cfg.control_rate
+    steps = int(round(cfg.duration * cfg.control_rate))
+    obs = np.empty((steps, 10))
+    theta = np.empty((steps, n))
+    energy = np.empty(steps)
+    t = np.empty(steps)
+    if cfg.joints == 'ideal':
+        gait = travelling_wave(frequency_hz, cfg.amplitudes, lag, cfg.offsets, ramp=cfg.ramp)
+        sim.step(0.0, prescribed=gait)
+        if sim.uses_kernel:
+            _ideal_kernel_loop(sim, steps, period, t, obs, theta)
+            energy[:] = 0.0
+        for k in range(0 if sim.uses_kernel else steps):
+            sim.step(period, prescribed=gait)
+            t[k] = sim.t
+            obs[k] = sim.observe()
+            theta[k] = sim.joint_angles()
+            energy[k] = 0.0
+    else:
+        cpg, ctrls = _em_stack(cfg, frequency_hz, lag, n)
+        refs = cpg.sample()
+        volts = np.zeros(n)
+        mode = cfg.drive_mode
+        for k in range(steps):
+            now = sim.t
+            meas = sim.sensors.hall(sim.joint_angles())
+            for j in range(n):
+                out = ctrls[j].update(now, float(meas[j]), refs[j], now)
+                volts[j] = out.voltage
+                mode = out.drive_mode
+            sim.step(period, voltages=volts, drive_mode=mode)
+            refs = cpg.step(period)
+            t[k] = sim.t
+            obs[k] = sim.observe()
+            theta[k] = sim.joint_angles()
+            energy[k] = sim.electrical_energy()
+    return {'t': t, 'obs': obs, 'theta': theta, 'energy': energy,
+            'mass': np.array(sim.model.total_mass),
+            'body_length': np.array(float(np.sum(sim.model.length)))}
+
+
+def _ideal_kernel_loop(sim: FishSimulator, steps: int, period: float, t: np.ndarray,
+                       obs: np.ndarray, theta: np.ndarray) -> None:
+    """The ideal-joint run straight on the kernel: the prescription of the whole run is
+    tabulated once at every RK4 stage time (one vectorised call), then each control period
+    is one kernel call and one snapshot."""
+    from . import fastmodel
+    m = int(round(period / sim.dt))
+    total = steps * m
+    table = sim.prescription_table((2 * sim._k + np.arange(2 * total + 1)) * (0.5 * sim.dt))
+    em, jt = sim._kernel_joint_tables()
+    water = sim._nb == 3
+    volts = np.zeros(sim.n)
+    y = sim._y
+    for k in range(steps):
+        a = 2 * k * m
+        y = fastmodel.integrate(y, m, sim.dt, sim.n, water, True, sim._k_bt, sim._k_sc, em, jt,
+                                volts, table[a:a + 2 * m + 1], sim._energy)
+        e = a + 2 * m
+        obs[k] = fastmodel.observe(y, sim.n, water, True, sim._k_bt, sim._k_sc, table[e, 0],
+                                   table[e, 1])
+        theta[k] = table[e, 0]
+        sim._k += m
+        t[k] = sim.t
+    sim._y = y
+
+
+def _phase(x: np.ndarray, t: np.ndarray, f: float) -> float:
+    z = np.sum((x - x.mean()) * np.exp(-2j * math.pi * f * t))
+    return float(np.angle(z))
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def cell_figures(frequency_hz: float, phase_lag_pi: float, run: Dict[str, np.ndarray],
+                 env: str = 'water') -> Dict[str, float]:
+    """The CSV figures of one cell (see module docstring) from :func:`simulate` output."""
+    t, obs, th, en = run['t'], run['obs'], run['theta'], run['energy']
+    half = t >= t[-1] - 0.5 * (t[-1] - t[0] + (t[1] - t[0]))
+    th2 = th[half]
+    ob = obs[half]
+    tt = t[half]
+    span = tt[-1] - tt[0]
+    psi_m = float(np.mean(ob[:, 4]))
+    ex, ey = math.cos(psi_m), math.sin(psi_m)
+    speed = float(((ob[-1, 0] - ob[0, 0]) * ex + (ob[-1, 1] - ob[0, 1]) * ey) / span)
+
+    def lateral(px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        if env != 'water':
+            return py
+        lat = -px * ey + py * ex
+        return lat - np.polyval(np.polyfit(tt, lat, 1), tt)
+
+    head = lateral(ob[:, 5], ob[:, 6])
+    tail = lateral(ob[:, 7], ob[:, 8])
+    tail_pp = float(np.ptp(tail))
+    out = {'frequency_hz': frequency_hz, 'phase_lag_pi': phase_lag_pi, 'speed_mps': speed,
+           'speed_bl_s': speed / float(run['body_length'])}
+    n = th.shape[1]
+    for j in range(3):
+        out['amplitude%d_rad' % (j + 1)] = 0.5 * float(np.ptp(th2[:, j])) if j < n else math.nan
+    ph = [_phase(th2[:, j], tt, frequency_hz) for j in range(n)]
+    out['phase_lag12_pi'] = _wrap_pi(ph[0] - ph[1]) / math.pi if n > 1 else math.nan
+    out['phase_lag23_pi'] = _wrap_pi(ph[1] - ph[2]) / math.pi if n > 2 else math.nan
+    out['swing_factor'] = float(np.ptp(head) / tail_pp) if tail_pp > 0 else math.nan
+    out['strouhal'] = frequency_hz * tail_pp / speed if speed > 0 else math.nan
+    de = float(en[half][-1] - en[half][0])
+    power = de / span if de > 0 else math.nan
+    out['power_w'] = power
+    out['cost_of_transport'] = (power / (float(run['mass']) * G * speed)
+                                if speed > 0 and math.isfinite(power) else math.nan)
+    return out
+
+
+def run_cell(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig) -> Dict[str, float]:
+    """Simulate one cell and return its figures."""
+    return cell_figures(frequency_hz, phase_lag_pi, simulate(frequency_hz, phase_lag_pi, cfg),
+                        cfg.env)
+
+
+def _cell_task(args):
+    i, f, lag, cfg = args
+    return i, run_cell(f, lag, cfg)
+
+
+def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: SweepConfig,
+             workers: Optional[int] = None,
+             progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
+    """All cells (frequency-major order); ``workers`` processes (None: all cores; 1: in
+    this process); ``progress(done, total)`` after each cell."""
+    cells = [(f, lag) for f in frequencies for lag in phase_lags_pi]
+    tasks = [(i, f, lag, cfg) for i, (f, lag) in enumerate(cells)]
+    results: List[Optional[Dict[str, float]]] = [None] * len(cells)
+    workers = workers or mp.cpu_count() or 1
+    workers = min(workers, len(cells))
+    done = 0
+    if workers <= 1:
+        for task in tasks:
+            i, res = _cell_task(task)
+            results[i] = res
+            done += 1
+            if progress:
+                progress(done, len(cells))
+    else:
+        # Load the compiled kernels once here; the forked workers inherit them.
+        run_cell(cells[0][0], cells[0][1], replace(cfg, duration=4.0 / cfg.control_rate))
+        ctx = mp.get_context('fork')
+        with ctx.Pool(workers) as pool:
+            for i, res in pool.imap_unordered(_cell_task, tasks):
+                results[i] = res
+                done += 1
+                if progress:
+                    progress(done, len(cells))
+    return [r for r in results if r is not None]
+
+
+def progress_bar(stream=sys.stderr, width: int = 30) -> Callable[[int, int], None]:
+    """A text progress bar on ``stream`` (stderr)."""
+    def show(done: int, total: int) -> None:
+        k = int(round(width * done / max(total, 1)))
+        stream.write('\r[%s%s] %d/%d cells' % ('#' * k, '.' * (width - k), done, total))
+        if done >= total:
+            stream.write('\n')
+        stream.flush()
+    return show
+
+
+def write_csv(rows: Iterable[Dict[str, float]], path: str) -> None:
+    """One row per cell, columns :data:`COLUMNS` (numbers with 6 significant digits)."""
+    with open(path, 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for r in rows:
+            w.writerow(['%.6g' % r[c] for c in COLUMNS])
+
+
+def plot(rows: Sequence[Dict[str, float]], path: str, title: str = '') -> None:
+    """Paper-style figure (Fig. 18): speed vs phase lag, one curve per frequency, and the
+    speed surface over (frequency, phase lag)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    freqs = sorted({r['frequency_hz'] for r in rows})
+    lags = sorted({r['phase_lag_pi'] for r in rows})
+    z = np.full((len(freqs), len(lags)), np.nan)
+    for r in rows:
+        z[freqs.index(r['frequency_hz']), lags.index(r['phase_lag_pi'])] = r['speed_mps']
+    fig = plt.figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1)
+    for i, f in enumerate(freqs):
+        ax.plot(lags, z[i], 'o-', label='%g Hz' % f)
+    ax.set_xlabel('phase difference (pi rad)')
+    ax.set_ylabel('swimming speed (m/s)')
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    ax3 = fig.add_subplot(1, 2, 2, projection='3d')
+    xx, yy = np.meshgrid(lags, freqs)
+    ax3.plot_surface(xx, yy, z, cmap='viridis')
+    ax3.set_xlabel('phase difference (pi rad)')
+    ax3.set_ylabel('frequency (Hz)')
+    ax3.set_zlabel('speed (m/s)')
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
