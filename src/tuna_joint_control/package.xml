@@ -9,6 +9,8 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>tuna_msgs</exec_depend>
   <exec_depend>tuna_common</exec_depend>

@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'joint_controller = tuna_joint_control.controller_node:main',
+            'hbridge_bridge = tuna_joint_control.hbridge_node:main',
         ],
     },
 )

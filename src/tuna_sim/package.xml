@@ -15,6 +15,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>tuna_msgs</exec_depend>
   <exec_depend>tuna_common</exec_depend>
+  <exec_depend>tuna_joint_control</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

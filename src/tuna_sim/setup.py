@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim = tuna_sim.sim_node:main',
+            'emulator = tuna_sim.emulator:main',
         ],
     },
 )

@@ -1,4 +1,4 @@
-"""The `tuna` command: run, info, replay (``./tuna --help``)."""
+"""The `tuna` command: run, info, replay, report, sweep, emulator (``./tuna --help``)."""
 
 import argparse
 import sys
@@ -74,6 +74,60 @@ def cmd_replay(a: argparse.Namespace) -> int:
                   end=a.end or 0.0, wait=a.wait_for_subscribers)
 
 
+def cmd_report(a: argparse.Namespace) -> int:
+    from .bagfile import RecordingError
+    from .report import make_report
+    try:
+        path = make_report(a.run, a.out or '')
+    except (RecordingError, ValueError, OSError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    print(f'report written to {path}')
+    return 0
+
+
+def cmd_sweep(a: argparse.Namespace) -> int:
+    """Gait grid on the simulator core (tuna_sim.sweep), one CSV row per cell."""
+    import time
+    from tuna_sim import sweep
+    try:
+        freqs = config_mod.parse_list(a.frequencies, '--frequencies')
+        lags = config_mod.parse_list(a.phase_lags_pi, '--phase-lags-pi')
+        amps = (tuple(config_mod.parse_list(a.amplitudes, '--amplitudes'))
+                if a.amplitudes else sweep.FIG17_AMPLITUDES)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    reasons = []
+    if not freqs or any(not 0.0 < f <= 8.0 for f in freqs):
+        reasons.append('--frequencies must be in (0, 8] Hz')
+    if not lags or any(not 0.0 <= x <= 1.0 for x in lags):
+        reasons.append('--phase-lags-pi must be in [0, 1]')
+    if a.duration <= 0.0:
+        reasons.append('--duration must be positive')
+    if a.bus_voltage is not None and a.bus_voltage <= 0.0:
+        reasons.append('--bus-voltage must be positive')
+    if any(abs(x) > 0.6 for x in amps):
+        reasons.append('--amplitudes beyond the 0.6 rad joint stop')
+    if reasons:
+        print('error: ' + '; '.join(reasons), file=sys.stderr)
+        return 2
+    cfg = sweep.SweepConfig(duration=a.duration, joints=a.joints, env=a.env,
+                            bus_voltage=a.bus_voltage if a.bus_voltage is not None else 13.5,
+                            amplitudes=amps, controller_mode=a.controller_mode)
+    t0 = time.monotonic()
+    rows = sweep.run_grid(freqs, lags, cfg, workers=a.workers,
+                          progress=sweep.progress_bar(sys.stderr))
+    sweep.write_csv(rows, a.out)
+    print(f'{len(rows)} cells ({a.joints} joints, {a.env}) in {time.monotonic() - t0:.2f} s '
+          f'wall -> {a.out}')
+    if a.plot:
+        png = a.out.rsplit('.', 1)[0] + '.png'
+        sweep.plot(rows, png, f'{a.joints} joints, {a.env}, {cfg.duration:g} s runs')
+        print(f'plot -> {png}')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='tuna', description='The tuna robot-fish workspace.')
     sub = p.add_subparsers(dest='command', required=True)
@@ -116,10 +170,44 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
                     help='wait up to S s until every topic has a subscriber')
     rp.set_defaults(func=cmd_replay)
+
+    rep = sub.add_parser('report', help='a Markdown report with plots of a run folder')
+    rep.add_argument('run', help='run folder (runs/<name>)')
+    rep.add_argument('--out', help='folder for report.md and plots (default: the run folder)')
+    rep.set_defaults(func=cmd_report)
+
+    sw = sub.add_parser('sweep', help='gait grid on the simulator core, CSV (and PNG)')
+    sw.add_argument('--frequencies', default='1,2,3,4,5', help='Hz, comma separated')
+    sw.add_argument('--phase-lags-pi', default='0,0.1,0.2,0.3,0.4,0.5',
+                    help='phase lags in units of pi, comma separated')
+    sw.add_argument('--duration', type=float, default=10.0, help='simulated s per cell')
+    sw.add_argument('--joints', choices=config_mod.JOINT_MODES, default='ideal')
+    sw.add_argument('--env', choices=config_mod.ENVS, default='water')
+    sw.add_argument('--bus-voltage', type=float, help='H-bridge supply, V (default 13.5)')
+    sw.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad; default Fig. 17)')
+    sw.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES,
+                    default='open_loop', help='em joints: joint controller mode')
+    sw.add_argument('--workers', type=int, default=None, help='processes (default: cores)')
+    sw.add_argument('--out', required=True, help='CSV file')
+    sw.add_argument('--plot', action='store_true', help='also write FILE.png (matplotlib)')
+    sw.set_defaults(func=cmd_sweep)
+
+    # The board emulator keeps its own options (tuna_sim.emulator); main() hands them over.
+    sub.add_parser('emulator', add_help=False,
+                   help='emulate the H-bridge board on a pty: emulator --link PATH '
+                        '[--fault-rate R] ... (./tuna emulator --help)')
     return p
 
 
+def cmd_emulator(argv: List[str]) -> int:
+    from tuna_sim.emulator import main as emulator_main
+    return emulator_main(argv)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == 'emulator':
+        return cmd_emulator(argv[1:])
     args = build_parser().parse_args(argv)
     if getattr(args, 'rate', 1.0) is not None and getattr(args, 'rate', 1.0) <= 0:
         print('error: --rate must be positive', file=sys.stderr)

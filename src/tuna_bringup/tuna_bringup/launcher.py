@@ -48,7 +48,8 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     """The processes of a run and their parameters."""
     n = config_mod.n_joints(cfg)
     g, s, c = cfg['gait'], cfg['sim'], cfg['controller']
-    sim_time = {'use_sim_time': True}
+    # With the board (hbridge) the graph runs on wall time: the board owns time, no /clock.
+    sim_time = {'use_sim_time': cfg['backend'] == 'sim'}
     gait = {'frequency': float(g['frequency']), 'phase_lag': float(g['phase_lag_pi']) * math.pi,
             'amplitudes': [float(a) for a in g['amplitudes']],
             'offsets': [float(o) for o in g['offsets']], 'drive_mode': g['drive_mode']}
@@ -60,8 +61,10 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'control_rate': float(s['control_rate']), 'dt': float(s['dt']),
             'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False}))
     else:
-        raise RunFailed('backend hbridge is not available yet: the H-bridge bridge and the '
-                        'board emulator are still to be built (issue 5)')
+        nodes.append(NodeSpec('hbridge', 'tuna_joint_control', 'hbridge_bridge', {
+            'n_joints': n, 'port': str(cfg['port']),
+            'telemetry_rate': int(round(float(s['control_rate']))),
+            'max_voltage': min(float(s['bus_voltage']), 32.767)}))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']), **gait)))
@@ -69,6 +72,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
                               dict(sim_time, joint_index=i, mode=c['mode'],
                                    estimator=c['estimator'],
+                                   pairing='exact' if cfg['backend'] == 'sim' else 'latest',
                                    bus_voltage=float(s['bus_voltage']))))
     nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
                           dict(sim_time, output=mcap_path)))
@@ -80,18 +84,21 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     n = config_mod.n_joints(cfg)
     ctrls = {f'joint{i}_controller' for i in range(1, n + 1)}
     rec = {'recorder'}
-    ideal = cfg['sim']['joints'] == 'ideal'
+    hb = cfg['backend'] == 'hbridge'
+    ideal = cfg['sim']['joints'] == 'ideal' and not hb
+    src = {'hbridge'} if hb else {'sim'}   # the node that stands for the fish
     g = {
-        '/clock': ({'sim'}, {'cpg'} | ctrls | rec | {'launcher'}),
-        'joint_states': ({'sim'}, ctrls | rec),
-        'imu': ({'sim'}, rec),
-        'odom': ({'sim'}, rec | {'launcher'}),
+        'joint_states': (src, ctrls | rec),
+        'imu': (src, rec),
+        'odom': (src, rec | {'launcher'}),
         'gait_command': ({'launcher'}, {'cpg'} | rec),
     }
+    if not hb:
+        g['/clock'] = ({'sim'}, {'cpg'} | ctrls | rec | {'launcher'})
     for i in range(1, n + 1):
         g[f'joint{i}/reference'] = ({'cpg'}, {f'joint{i}_controller'} | rec
                                     | ({'sim'} if ideal else set()))
-        g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'}, {'sim'} | rec)
+        g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'}, src | rec)
         g[f'joint{i}/swing_estimate'] = ({f'joint{i}_controller'}, rec)
     return g
 
@@ -217,6 +224,8 @@ class Run:
                         for kv in st.values:
                             if kv.key == 'messages_per_second':
                                 self.msg_rate = int(kv.value)
+                    elif st.name == f'{self.ns.rstrip("/")}/hbridge':
+                        self.link = (st.level, st.message)
 
             node.create_subscription(Clock, names.CLOCK, on_clock, qos.STREAM)
             node.create_subscription(Odometry, names.ODOM, on_odom, qos.STREAM)
@@ -224,13 +233,16 @@ class Run:
             start = node.create_client(Trigger, 'sim/start')
 
             self._wait_for_graph(node, rclpy)
-            if not start.wait_for_service(timeout_sec=10.0):
-                raise RunFailed('the simulator offers no start service')
-            fut = start.call_async(Trigger.Request())
-            rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
-            if not fut.done() or not fut.result().success:
-                raise RunFailed('the simulator refused to start: '
-                                + (fut.result().message if fut.done() else 'no answer'))
+            if self.cfg['backend'] == 'hbridge':
+                self._wait_for_link(node, rclpy)
+            else:
+                if not start.wait_for_service(timeout_sec=10.0):
+                    raise RunFailed('the simulator offers no start service')
+                fut = start.call_async(Trigger.Request())
+                rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+                if not fut.done() or not fut.result().success:
+                    raise RunFailed('the simulator refused to start: '
+                                    + (fut.result().message if fut.done() else 'no answer'))
             self._follow(node, rclpy)
             # Let the last samples reach the recorder before the nodes go.
             t_end = time.monotonic() + 0.3
@@ -264,16 +276,35 @@ class Run:
         raise RunFailed(f'the graph did not come up within {WAIT_GRAPH_S} s; missing: '
                         + ', '.join(missing[:8]) + (' ...' if len(missing) > 8 else ''))
 
+    def _wait_for_link(self, node, rclpy) -> None:
+        """hbridge: wait until the bridge reports telemetry from the board (its /diagnostics)."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        deadline = time.monotonic() + WAIT_GRAPH_S
+        self.link = getattr(self, 'link', None)
+        while time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            self.check_processes()
+            if self.link is not None and self.link[0] in (DiagnosticStatus.OK,
+                                                          DiagnosticStatus.WARN):
+                return   # telemetry flows
+        msg = self.link[1] if self.link else 'no status from the bridge'
+        raise RunFailed(f'the board on {self.cfg["port"]} did not answer within '
+                        f'{WAIT_GRAPH_S} s: {msg}')
+
     def _follow(self, node, rclpy) -> None:
         duration = float(self.cfg['duration'])
         period = 1.0 / float(self.cfg['sim']['control_rate'])
         last_print = 0.0
         tty = self.status and sys.stderr.isatty()
+        # With the board there is no /clock: the run lasts `duration` of wall time from here.
+        wall0 = time.monotonic() if self.cfg['backend'] == 'hbridge' else None
         last_progress = (time.monotonic(), self.sim_time)
         while self.sim_time < duration - 0.5 * period:
             rclpy.spin_once(node, timeout_sec=0.05)
             self.check_processes()
             now = time.monotonic()
+            if wall0 is not None:
+                self.sim_time = now - wall0
             if self.sim_time != last_progress[1]:
                 last_progress = (now, self.sim_time)
             elif now - last_progress[0] > 30.0:

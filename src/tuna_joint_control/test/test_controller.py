@@ -87,7 +87,8 @@ def swing_errors(ts, ths, f, t_from):
     return AMP - math.hypot(c[1], c[2]), 0.0 - c[0], math.atan2(c[2], c[1])
 
 
-@pytest.mark.parametrize('estimator, duration, dt', [('fast', 8.0, 1e-3), ('paper', 62.0, 2e-3)])
+@pytest.mark.parametrize('estimator, duration, dt', [('fast', 12.0, 1e-3),
+                                                     ('paper', 62.0, 2e-3)])
 def test_closed_loop_beats_open_loop(estimator, duration, dt):
     base = JointControllerConfig(estimator=estimator, servo=SERVO)
     res = {}
@@ -122,7 +123,8 @@ def test_open_loop_tracks_reference_as_given():
 
 
 def test_voltage_clamped_to_bus():
-    ctl = JointControllerCore(JointControllerConfig(bus_voltage=13.5, resume_ramp_s=0.0))
+    ctl = JointControllerCore(JointControllerConfig(bus_voltage=13.5, resume_ramp_s=0.0,
+                                                    servo=ServoGains(kp=60.0, kd=1.0)))
     assert ctl.update(0.0, -0.5, ref_at(0.0, amp=0.3)).voltage == 13.5
     assert ctl.update(0.001, 0.5, ref_at(0.0, amp=0.0)).voltage == -13.5
 
@@ -174,7 +176,7 @@ def test_stale_in_closed_loop_keeps_corrections_and_recovers():
     ctl = JointControllerCore(cfg)
     plant = ToyJoint()
     dt = 1e-3
-    for k in range(5000):
+    for k in range(12000):  # the outer loop settles in about 7 s
         t = k * dt
         meas = None if 2000 <= k < 2300 else plant.th
         out = ctl.update(t, meas, ref_at(t))

@@ -94,20 +94,24 @@ class ServoGains:
     Defaults are placeholders of the right order for a 0.08 N m/A, 1.2 ohm coil on 13.5 V;
     tune them on the joint model."""
 
-    kp: float = 60.0
-    kd: float = 1.0
+    kp: float = 20.0
+    kd: float = 0.3
     ff_velocity: float = 0.0
     ff_offset: float = 0.0
+    ff_accel: float = 0.0
 
 
 def default_outer_gains(estimator: str, limit: float) -> PidGains:
     """Outer-loop PID gains for an estimator kind, with output limits +-limit (rad).
 
     paper: one update per 1024-sample group (10.24 s): Kp 0.2, Ti 4 s -> Ki ~ 0.5 per update.
-    fast: one update per period (0.2..1 s at 1..5 Hz): Kp 0.2, Ti 0.25 s -> Ki 0.16..0.8.
+    fast: one update per period (0.2..1 s at 1..5 Hz): Kp 0.05, Ti 0.15 s -> Ki 0.07..0.33
+    per update (0.2 / 0.25 s rang on the coupled three-joint chain, whose amplitude gains
+    reach ~3 on the light tail joint).
     """
-    ti = 4.0 if estimator == 'paper' else 0.25
-    return PidGains(kp=0.2, ti=ti, td=0.0, output_min=-limit, output_max=limit)
+    if estimator == 'paper':
+        return PidGains(kp=0.2, ti=4.0, td=0.0, output_min=-limit, output_max=limit)
+    return PidGains(kp=0.05, ti=0.15, td=0.0, output_min=-limit, output_max=limit)
 
 
 @dataclass(frozen=True)
@@ -132,9 +136,10 @@ class JointControllerConfig:
     velocity_filter_tau_s: float = 0.005
     amplitude_pid: Optional[PidGains] = None
     offset_pid: Optional[PidGains] = None
-    phase_gain: float = 0.5
-    max_phase_advance_rad: float = math.pi / 2
-    max_amplitude_correction_rad: float = 0.2
+    quadrature_pid: Optional[PidGains] = None
+    plant_phase_gain: float = 0.3
+    max_plant_phase_rad: float = math.pi / 3
+    max_amplitude_correction_rad: float = 0.3
     max_offset_correction_rad: float = 0.2
     joint_limit_rad: float = 0.6
     correction_smoothing_s: float = 0.05
@@ -153,14 +158,14 @@ class JointControllerConfig:
         if self.estimator not in ESTIMATORS:
             reasons.append('estimator must be one of %s, got %r'
                            % (ESTIMATORS, self.estimator))
-        for name in ('kp', 'kd', 'ff_velocity', 'ff_offset'):
+        for name in ('kp', 'kd', 'ff_velocity', 'ff_offset', 'ff_accel'):
             value = getattr(self.servo, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 reasons.append('servo.%s must be finite, got %r' % (name, value))
             elif name in ('kp', 'kd') and value < 0.0:
                 reasons.append('servo.%s must be >= 0, got %r' % (name, value))
         positive = ('bus_voltage', 'stale_timeout_s', 'joint_limit_rad', 'sample_rate_hz')
-        non_negative = ('velocity_filter_tau_s', 'phase_gain', 'max_phase_advance_rad',
+        non_negative = ('velocity_filter_tau_s', 'plant_phase_gain', 'max_plant_phase_rad',
                         'max_amplitude_correction_rad', 'max_offset_correction_rad',
                         'correction_smoothing_s', 'resume_ramp_s', 'min_amplitude_rad')
         for name in positive + non_negative:
@@ -170,7 +175,7 @@ class JointControllerConfig:
             if not ok:
                 reasons.append('%s must be finite and %s, got %r'
                                % (name, '> 0' if name in positive else '>= 0', value))
-        for name in ('amplitude_pid', 'offset_pid'):
+        for name in ('amplitude_pid', 'offset_pid', 'quadrature_pid'):
             gains = getattr(self, name)
             if gains is not None:
                 reasons += ['%s: %s' % (name, r) for r in validate_gains(gains)]
@@ -235,6 +240,8 @@ class JointControllerCore:
         off_gains = cfg.offset_pid or default_outer_gains(cfg.estimator, math.inf)
         self._pid_a = Pid(_limited(amp_gains, cfg.max_amplitude_correction_rad))
         self._pid_x = Pid(_limited(off_gains, cfg.max_offset_correction_rad))
+        q_gains = cfg.quadrature_pid or amp_gains
+        self._pid_q = Pid(_limited(q_gains, cfg.max_amplitude_correction_rad))
         self._estimator: Union[FftSwingEstimator, FastSwingEstimator]
         if cfg.estimator == 'paper':
             self._estimator = FftSwingEstimator(cfg.sample_rate_hz, cfg.fft_samples,
@@ -257,16 +264,24 @@ class JointControllerCore:
 
     @property
     def corrections(self) -> tuple[float, float, float]:
-        """Target (unsmoothed) corrections (cA, cX, dphi) in rad."""
-        return self._c_a, self._c_x, self._dphi
+        """Target (unsmoothed) corrections (c_s, c_x, c_c) in rad: in-phase, offset,
+        quadrature."""
+        return self._c_a, self._c_x, self._c_q
+
+    @property
+    def plant_phase(self) -> float:
+        """Estimated phase of the servo's response to its reference (rad, + = leads)."""
+        return self._plant_phase
 
     def reset(self) -> None:
         """Forget all history: estimator, integrators, filters, corrections."""
         self._estimator.reset()
         self._pid_a.reset()
         self._pid_x.reset()
-        self._c_a = self._c_x = self._dphi = 0.0
-        self._s_a = self._s_x = self._s_phi = 0.0
+        self._pid_q.reset()
+        self._c_a = self._c_x = self._c_q = 0.0
+        self._s_a = self._s_x = self._s_q = 0.0
+        self._plant_phase = 0.0
         self._t_prev: Optional[float] = None
         self._meas_t: Optional[float] = None
         self._meas_angle: Optional[float] = None
@@ -322,9 +337,12 @@ class JointControllerCore:
         else:
             theta_r, vel_r = ref.angle, ref.velocity
         servo = cfg.servo
+        omega = 2.0 * math.pi * ref.frequency_hz
+        centre = ref.offset + (self._s_x if cfg.mode == 'closed_loop' else 0.0)
+        acc_r = -omega * omega * (theta_r - centre)  # steady-state swing acceleration
         volts = (servo.kp * (theta_r - float(measured_angle))
                  + servo.kd * (vel_r - self._velocity)
-                 + servo.ff_velocity * vel_r
+                 + servo.ff_velocity * vel_r + servo.ff_accel * acc_r
                  + servo.ff_offset * (ref.offset + (self._s_x if cfg.mode == 'closed_loop'
                                                     else 0.0)))
         if cfg.resume_ramp_s > 0.0 and self._resume_t is not None:
@@ -332,7 +350,8 @@ class JointControllerCore:
         volts = min(max(volts, -cfg.bus_voltage), cfg.bus_voltage)
         amp_e, off_e, ph_e = self._errors
         return ControlOutput(volts, drive_mode, self._estimate, amp_e, off_e, ph_e, False,
-                             theta_r, vel_r, self._velocity, self._s_a, self._s_x, self._s_phi)
+                             theta_r, vel_r, self._velocity, self._s_a, self._s_x,
+                             self._advance(ref.amplitude))
 
     @staticmethod
     def _ref_ok(ref: ReferenceSample) -> bool:
@@ -353,7 +372,13 @@ class JointControllerCore:
         amp_e, off_e, ph_e = self._errors
         return ControlOutput(0.0, drive_mode, self._estimate, amp_e, off_e, ph_e, True,
                              amplitude_correction=self._s_a, offset_correction=self._s_x,
-                             phase_advance=self._s_phi)
+                             phase_advance=self._s_q)
+
+    def _advance(self, amplitude: float) -> float:
+        """Phase of the servo reference's fundamental relative to the CPG phase (rad)."""
+        if not _finite(amplitude):
+            return 0.0
+        return math.atan2(self._s_q, amplitude + self._s_a)
 
     def _measure(self, stamp: float, angle: float) -> bool:
         """Update the velocity filter; False if this is not a new sample."""
@@ -390,15 +415,19 @@ class JointControllerCore:
     def _on_estimate(self, est: SwingEstimate, ref: ReferenceSample) -> None:
         cfg = self._config
         self._estimate = est
-        if not est.valid:
+        swinging = ref.amplitude >= cfg.min_amplitude_rad
+        # A held joint (commanded amplitude ~0) has no valid swing, but its offset counts.
+        usable = est.valid or (not swinging and math.isfinite(est.offset))
+        if not usable:
             return
         if self._skip_estimates > 0:
             self._skip_estimates -= 1
             self._last_est_t = est.t
             return
+        has_phase = est.valid and math.isfinite(est.phase)
         amp_e = ref.amplitude - est.amplitude
         off_e = ref.offset - est.offset
-        ph_e = _wrap(-est.phase) if math.isfinite(est.phase) else math.nan
+        ph_e = _wrap(-est.phase) if has_phase else math.nan
         self._errors = (amp_e, off_e, ph_e)
         dt_est = (est.t - self._last_est_t) if self._last_est_t is not None else None
         self._last_est_t = est.t
@@ -407,12 +436,22 @@ class JointControllerCore:
         if dt_est is None or dt_est <= 0.0:
             dt_est = self._window_length(ref)
         self._c_x = self._pid_x.update(ref.offset, est.offset, dt_est)
-        swinging = ref.amplitude >= cfg.min_amplitude_rad
-        if swinging:
-            self._c_a = self._pid_a.update(ref.amplitude, est.amplitude, dt_est)
-            if math.isfinite(ph_e):
-                lim = cfg.max_phase_advance_rad
-                self._dphi = min(max(self._dphi + cfg.phase_gain * ph_e, -lim), lim)
+        if not has_phase:
+            return
+        # Complex amplitudes against the CPG phase: y ~ Re(Z e^{i phi}) with Z = A e^{i delta}
+        # written as in-phase (sin phi) + i quadrature (cos phi).
+        z = complex(est.amplitude * math.cos(est.phase), est.amplitude * math.sin(est.phase))
+        zr = complex(ref.amplitude + self._s_a, self._s_q)
+        if abs(zr) >= cfg.min_amplitude_rad and abs(z) >= cfg.min_amplitude_rad:
+            meas = _wrap(math.atan2(z.imag, z.real) - math.atan2(zr.imag, zr.real))
+            lim = cfg.max_plant_phase_rad
+            self._plant_phase += cfg.plant_phase_gain * _wrap(meas - self._plant_phase)
+            self._plant_phase = min(max(self._plant_phase, -lim), lim)
+        # Error rotated back through the estimated servo phase: dZr = e^{-i theta} dZ.
+        err = (complex(ref.amplitude, 0.0) - z) * complex(math.cos(self._plant_phase),
+                                                          -math.sin(self._plant_phase))
+        self._c_a = self._pid_a.update_error(err.real, dt_est)
+        self._c_q = self._pid_q.update_error(err.imag, dt_est)
 
     def _window_length(self, ref: ReferenceSample) -> float:
         cfg = self._config
@@ -426,18 +465,15 @@ class JointControllerCore:
         k = 1.0 if tau <= 0.0 else dt / (tau + dt)
         self._s_a += k * (self._c_a - self._s_a)
         self._s_x += k * (self._c_x - self._s_x)
-        self._s_phi += k * (self._dphi - self._s_phi)
+        self._s_q += k * (self._c_q - self._s_q)
 
     def _closed_loop_reference(self, ref: ReferenceSample) -> tuple[float, float]:
         cfg = self._config
         lim = cfg.joint_limit_rad
-        amp = min(max(ref.amplitude + self._s_a, 0.0), lim)
-        off = ref.offset + self._s_x
-        phase = ref.phase + self._s_phi
         omega = 2.0 * math.pi * ref.frequency_hz
-        theta_r = off + amp * math.sin(phase)
-        vel_r = ref.velocity + omega * (amp * math.cos(phase)
-                                        - ref.amplitude * math.cos(ref.phase))
+        sin_p, cos_p = math.sin(ref.phase), math.cos(ref.phase)
+        theta_r = ref.angle + self._s_x + self._s_a * sin_p + self._s_q * cos_p
+        vel_r = ref.velocity + omega * (self._s_a * cos_p - self._s_q * sin_p)
         if abs(theta_r) > lim:
             # Soft stop: hold at the limit rather than drive into the hard stop.
             theta_r = math.copysign(lim, theta_r)

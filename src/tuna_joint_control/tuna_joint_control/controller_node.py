@@ -1,13 +1,23 @@
 """Joint controller node: the thin ROS adapter of tuna_joint_control.controller.
 
-One instance per joint (parameter joint_index). It pairs the joint state and the CPG reference
-of the same stamp (the step they belong to), runs the core once per pair, and publishes the
-coil command with that stamp, so in lockstep the simulator gets exactly one answer per step.
+One instance per joint (parameter joint_index). Pairing of joint states and CPG references
+(parameter ``pairing``):
+
+- exact (default, lockstep simulation): it pairs the joint state and the CPG reference of the
+  same stamp (the step they belong to), runs the core once per pair, and publishes the coil
+  command with that stamp, so in lockstep the simulator gets exactly one answer per step.
+- latest (wall time, e.g. the hbridge backend, where the board stamps the joint states and
+  the CPG runs on its own timer): the core runs on every joint state with the newest
+  reference advanced along its oscillation to the state's stamp (phase + 2 pi f dt; angle
+  and velocity moved by the same change of the sinusoid); the command carries the joint
+  state's stamp. A reference further than stale_timeout from the state gives 0 V.
+
 If no joint state has arrived for stale_timeout of ROS time it commands 0 V and says so.
 """
 
+from dataclasses import replace
 import math
-from typing import Dict
+from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -18,7 +28,8 @@ from tuna_common.params import declare
 from tuna_cpg.cpg import JointReferenceSample
 from tuna_msgs.msg import CoilCommand, JointReference, SwingEstimate
 
-from .controller import JointControllerConfig, JointControllerCore
+from .controller import (default_outer_gains, JointControllerConfig, JointControllerCore,
+                         ServoGains)
 
 MAX_PENDING = 200  # unmatched stamps kept while waiting for the other input
 
@@ -39,12 +50,36 @@ class JointControllerNode(Node):
         stale = declare(self, 'stale_timeout', 0.1,
                         'joint-state age (ROS time) after which the coil is switched off',
                         0.001, 10.0, unit='s', read_only=True)
+        self.pairing = declare(self, 'pairing', 'exact',
+                               'exact: same-stamp pairs (lockstep); latest: every joint state '
+                               'with the newest reference (wall time)',
+                               choices=('exact', 'latest'), read_only=True)
+        servo = ServoGains(
+            kp=declare(self, 'servo_kp', ServoGains.kp, 'inner servo: volts per rad of angle '
+                       'error', 0.0, 500.0, unit='V/rad', read_only=True),
+            kd=declare(self, 'servo_kd', ServoGains.kd, 'inner servo: volts per rad/s of '
+                       'velocity error', 0.0, 20.0, unit='V s/rad', read_only=True),
+            ff_velocity=declare(self, 'ff_velocity', ServoGains.ff_velocity,
+                                'feed-forward on the reference velocity (back-EMF)', 0.0, 5.0,
+                                unit='V s/rad', read_only=True),
+            ff_accel=declare(self, 'ff_accel', ServoGains.ff_accel,
+                             'feed-forward on the reference acceleration (inertia)', 0.0, 1.0,
+                             unit='V s^2/rad', read_only=True))
+        outer = default_outer_gains(estimator, math.inf)
+        outer = replace(outer, kp=declare(
+            self, 'outer_kp', outer.kp, 'amplitude/offset/quadrature PID: proportional gain '
+            '(rad of correction per rad of error)', 0.0, 5.0, read_only=True), ti=declare(
+            self, 'outer_ti', outer.ti, 'amplitude/offset/quadrature PID: integral time',
+            0.001, 1000.0, unit='s', read_only=True))
         self.core = JointControllerCore(JointControllerConfig(
-            mode=mode, estimator=estimator, bus_voltage=bus, stale_timeout_s=stale))
+            mode=mode, estimator=estimator, bus_voltage=bus, stale_timeout_s=stale, servo=servo,
+            amplitude_pid=outer, offset_pid=outer, quadrature_pid=outer))
         self.stale_timeout_ns = int(stale * 1e9)
         self.name = names.joint_name(self.index)
         self.angles: Dict[int, float] = {}
         self.refs: Dict[int, JointReference] = {}
+        self.latest_ref: Optional[JointReference] = None
+        self._core_ns: Optional[int] = None
         self.last_state_ns = None
         self.last_cmd = None
         self.last_estimate_t = None
@@ -70,11 +105,32 @@ class JointControllerNode(Node):
         except (ValueError, IndexError):
             return  # a state without this joint
         t = self._ns(msg.header.stamp)
+        if self.pairing == 'latest':
+            self._control_latest(t, angle, msg.header.stamp)
+            return
         self.angles[t] = angle
         self._match(t)
 
+    def _control_latest(self, t: int, angle: float, stamp) -> None:
+        ref = self.latest_ref
+        if ref is None:
+            return  # no reference yet: nothing to servo on
+        self.last_state_ns = t
+        dt = (t - self._ns(ref.header.stamp)) * 1e-9
+        if abs(dt) * 1e9 > self.stale_timeout_ns:
+            self._control(t, None, ref, stamp=stamp)  # the CPG went quiet: 0 V
+        else:
+            self._control(t, angle, ref, stamp=stamp, advance=dt)
+
     def _on_reference(self, msg: JointReference) -> None:
         t = self._ns(msg.header.stamp)
+        if self.pairing == 'latest':
+            self.latest_ref = msg
+            # No fresh joint state: the core answers with 0 V (stale feedback).
+            if self.last_state_ns is not None and \
+                    t - self.last_state_ns > self.stale_timeout_ns:
+                self._control(t, None, msg)
+            return
         self.refs[t] = msg
         self._match(t)
         # No fresh joint state: the core answers with 0 V (stale feedback).
@@ -103,22 +159,38 @@ class JointControllerNode(Node):
             while len(d) > MAX_PENDING:
                 del d[min(d)]
 
-    def _control(self, t_ns: int, angle, ref: JointReference) -> None:
+    def _control(self, t_ns: int, angle, ref: JointReference, stamp=None,
+                 advance: float = 0.0) -> None:
+        """Run the core; ``stamp`` of the command (default the reference's); ``advance`` (s)
+        moves the reference along its sinusoid (pairing latest)."""
+        ref_angle, ref_velocity, ref_phase = ref.angle, ref.velocity, ref.phase
+        if advance:
+            w = 2.0 * math.pi * ref.frequency
+            ph = ref_phase + w * advance
+            ref_angle += ref.amplitude * (math.sin(ph) - math.sin(ref_phase))
+            ref_velocity += ref.amplitude * w * (math.cos(ph) - math.cos(ref_phase))
+            ref_phase = (ph + math.pi) % (2.0 * math.pi) - math.pi
+        stamp = ref.header.stamp if stamp is None else stamp
         r = JointReferenceSample(
-            angle=ref.angle, velocity=ref.velocity, frequency_hz=ref.frequency,
-            amplitude=ref.amplitude, offset=ref.offset, phase=ref.phase,
+            angle=ref_angle, velocity=ref_velocity, frequency_hz=ref.frequency,
+            amplitude=ref.amplitude, offset=ref.offset, phase=ref_phase,
             phase_lag_rad=ref.phase_lag,
             drive_mode=names.drive_mode_name(min(ref.drive_mode, 1)), joint=self.index)
         ok = angle is not None and math.isfinite(angle)
+        measured_ns = t_ns
+        if self.pairing == 'latest':
+            # Joint states and references come on two clocks: the core's time only advances.
+            t_ns = max(t_ns, self._core_ns or t_ns)
+            self._core_ns = t_ns
         out = self.core.update(t_ns * 1e-9, angle if ok else None, r,
-                               measured_stamp=t_ns * 1e-9 if ok else None)
+                               measured_stamp=measured_ns * 1e-9 if ok else None)
         if out.stale and not self.stale:
             self.get_logger().warn('joint feedback is stale: commanding 0 V')
         self.stale = out.stale
         cmd = CoilCommand(joint_index=self.index, voltage=float(out.voltage),
                           drive_mode=names.drive_mode_code(out.drive_mode),
                           enable=not out.stale)
-        cmd.header.stamp = ref.header.stamp
+        cmd.header.stamp = stamp
         cmd.header.frame_id = self.name
         self.cmd_pub.publish(cmd)
         self.last_cmd = cmd
@@ -131,7 +203,7 @@ class JointControllerNode(Node):
                               amplitude_error=out.amplitude_error,
                               offset_error=out.offset_error, phase_error=out.phase_error,
                               valid=bool(est.valid), converged=bool(est.converged))
-            m.header.stamp = ref.header.stamp
+            m.header.stamp = stamp
             m.header.frame_id = self.name
             self.est_pub.publish(m)
 
@@ -143,6 +215,7 @@ class JointControllerNode(Node):
             level=DiagnosticStatus.WARN if self.stale else DiagnosticStatus.OK,
             message='stale feedback: coil off' if self.stale else 'running')
         st.values = [KeyValue(key='mode', value=self.core.config.mode),
+                     KeyValue(key='pairing', value=self.pairing),
                      KeyValue(key='estimator', value=self.core.config.estimator)]
         arr.status = [st]
         self.diag_pub.publish(arr)

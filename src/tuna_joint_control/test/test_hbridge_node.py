@@ -1,0 +1,128 @@
+"""The bridge node as a real process against the emulator through a pty, driven by rclpy.
+
+Safety: NaN and oversized commands never reach the coils, the bridge switches the coils off
+when commands stop, and a stalled (SIGSTOPped) bridge gets the coils cut by the board itself.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.node import Node  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from tuna_common import qos  # noqa: E402
+from tuna_msgs.msg import CoilCommand  # noqa: E402
+from tuna_sim.emulator import control  # noqa: E402
+
+DOMAIN = 150 + os.getpid() % 40
+
+
+def _wait(pred, timeout, node=None, what=''):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if node is not None:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        else:
+            time.sleep(0.01)
+        if pred():
+            return
+    raise AssertionError(f'timed out waiting for {what}')
+
+
+@pytest.fixture
+def rig(tmp_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    link = str(tmp_path / 'tty')
+    emu = subprocess.Popen([sys.executable, '-m', 'tuna_sim.emulator', '--link', link],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    _wait(lambda: os.path.exists(link + '.ctl'), 30, what='the emulator')
+    bridge = subprocess.Popen(
+        [sys.executable, '-m', 'tuna_joint_control.hbridge_node', '--ros-args',
+         '-r', '__ns:=/tuna', '-p', f'port:={link}', '-p', 'max_voltage:=6.0'],
+        env=env, stdout=open(tmp_path / 'bridge.log', 'w'), stderr=subprocess.STDOUT)
+    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    node = Node('test_rig', namespace='/tuna')
+    states = []
+    node.create_subscription(JointState, 'joint_states', states.append, qos.STREAM)
+    diags = []
+    node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: diags.extend({kv.key: kv.value for kv in s.values}
+                               for s in m.status if s.name == '/tuna/hbridge'), qos.STATUS)
+    node.diags = diags
+    pubs = {i: node.create_publisher(CoilCommand, f'joint{i}/coil_command', qos.STREAM)
+            for i in (1, 2, 3)}
+    try:
+        _wait(lambda: len(states) > 5, 30, node, 'joint states from the bridge')
+        yield node, pubs, states, link + '.ctl', bridge
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for p in (bridge, emu):
+            if p.poll() is None:
+                p.send_signal(signal.SIGCONT)
+                p.terminate()
+                p.wait(timeout=10)
+
+
+def _command(pubs, volts, enable=True):
+    for i, v in zip((1, 2, 3), volts):
+        pubs[i].publish(CoilCommand(joint_index=i, voltage=float(v), enable=enable))
+
+
+def _drive(node, pubs, volts, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        _command(pubs, volts)
+        rclpy.spin_once(node, timeout_sec=0.01)
+
+
+def test_limits_nan_and_timeouts(rig):
+    node, pubs, states, ctl, bridge = rig
+    assert list(states[-1].name) == ['joint1', 'joint2', 'joint3']
+    _drive(node, pubs, (3.0, math.nan, 100.0), 0.3)
+    st = control(ctl, 'status')
+    assert st['coils_enabled']
+    assert st['applied_voltages'][0] == pytest.approx(3.0, abs=1e-3)
+    assert st['applied_voltages'][1] == 0.0              # NaN: that coil off
+    assert st['applied_voltages'][2] == pytest.approx(6.0, abs=1e-3)  # limited to 6 V
+    assert st['voltage_limited'] == 0   # the bridge limited it; the board never saw > 6 V
+    # Commands stop: the bridge switches the coils off (the board's watchdog, with the same
+    # 100 ms, may get there first) and says so on /diagnostics.
+    time.sleep(0.4)
+    st = control(ctl, 'status')
+    assert not st['coils_enabled'] and st['applied_voltages'] == [0.0, 0.0, 0.0]
+    n = len(node.diags)
+    _wait(lambda: len(node.diags) > n, 3, node, 'diagnostics')
+    d = node.diags[-1]
+    assert int(d['command_timeouts']) >= 1 and int(d['commands_rejected']) >= 1
+    assert int(d['commands_limited']) >= 1 and d['connected'] == 'True'
+
+
+def test_stalled_bridge_gets_the_coils_cut_by_the_board(rig):
+    node, pubs, states, ctl, bridge = rig
+    _drive(node, pubs, (2.0, 2.0, 2.0), 0.3)
+    assert control(ctl, 'status')['coils_enabled']
+    bridge.send_signal(signal.SIGSTOP)
+    try:
+        _drive(node, pubs, (2.0, 2.0, 2.0), 0.3)   # the graph still commands
+        st = control(ctl, 'status')
+    finally:
+        bridge.send_signal(signal.SIGCONT)
+    assert not st['coils_enabled']
+    t_cmd, t_trip = st['trips'][-1]
+    print(f'board watchdog: coils cut {1e3 * (t_trip - t_cmd):.1f} ms after the last command')
+    assert t_trip - t_cmd <= 0.100 + 0.0011
+    # The bridge wakes up: commanding again re-enables.
+    n = len(states)
+    _drive(node, pubs, (2.0, 2.0, 2.0), 0.5)
+    assert control(ctl, 'status')['coils_enabled'] and len(states) > n

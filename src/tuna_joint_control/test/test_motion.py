@@ -1,0 +1,49 @@
+"""Motion on the simulator: CPG core -> controller cores -> FishSimulator (bench/bench_motion.py).
+
+Short runs of the single-joint experiment; the full figures are printed by the benchmark.
+"""
+
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sim = pytest.importorskip('tuna_sim.simulator')
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
+    __file__)))))
+sys.path.insert(0, os.path.join(ROOT, 'bench'))
+import bench_motion as bm  # noqa: E402
+
+DEG = math.pi / 180.0
+
+
+@pytest.fixture(scope='module')
+def single_joint():
+    runs = {mode: bm.run_motion([(0.0, bm.SINGLE_JOINT)], 25.0, mode, 'fast',
+                                disturbance=bm.DISTURBANCE)
+            for mode in ('open_loop', 'closed_loop')}
+    return runs
+
+
+def test_disturbances_make_the_open_loop_miss(single_joint):
+    a, o = bm.window_error(single_joint['open_loop'], 0, 15.0)
+    assert abs(a) > 0.3 * DEG and abs(o) > 0.5 * DEG
+
+
+def test_closed_loop_fast_reaches_amplitude_and_offset(single_joint):
+    tr = single_joint['closed_loop']
+    a, o = bm.window_error(tr, 0, 15.0)
+    assert abs(a) <= 0.02 * DEG
+    assert abs(o) <= 0.25 * DEG
+    e = bm.steady_errors(tr, 0, 15.0)
+    assert e['off_rms'] <= 0.25 * DEG
+    assert e['amp_rms'] <= 0.05 * DEG  # per-cycle jitter floor ~0.03 deg (docs/control.md)
+
+
+def test_closed_loop_holds_the_other_joints_and_the_bus(single_joint):
+    tr = single_joint['closed_loop']
+    for j in (1, 2):
+        assert abs(bm.window_error(tr, j, 15.0)[1]) <= 0.25 * DEG
+    assert np.max(np.abs(tr.voltage)) <= 13.5

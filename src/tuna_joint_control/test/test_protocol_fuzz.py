@@ -1,0 +1,100 @@
+"""Property-based tests of the frame parser: 10,000 random and mutated byte streams.
+
+Properties: no exception escapes; every accepted frame carries a correct CRC; every valid
+frame embedded in noise is found, in order.
+"""
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+from tuna_joint_control import protocol as p
+
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow],
+                derandomize=False, database=None)
+
+
+def _check_accepted(frames):
+    for f in frames:
+        assert p.crc16(f.raw[2:-2]) == int.from_bytes(f.raw[-2:], 'little')
+        assert f.raw[:2] == p.START
+        assert len(f.payload) == p.PAYLOAD_LEN[f.msg_id]
+        f.message()  # decodes
+
+
+messages = st.one_of(
+    st.builds(p.Heartbeat, st.integers(0, 2 ** 32 - 1), st.integers(0, 255)),
+    st.builds(p.ErrorReport, st.integers(0, 255), st.integers(0, 65535), st.integers(0, 65535)),
+    st.builds(p.Telemetry, st.integers(0, 2 ** 32 - 1),
+              st.tuples(*[st.integers(0, 4095)] * 3),
+              st.tuples(*[st.integers(-32768, 32767)] * 3),
+              st.tuples(*[st.integers(-32768, 32767)] * 3),
+              st.tuples(*[st.integers(-32768, 32767)] * 3),
+              st.integers(0, 65535), st.integers(0, 65535), st.integers(0, 65535)),
+    st.builds(p.CoilCommand, st.tuples(*[st.floats(-32.0, 32.0)] * 3),
+              st.tuples(*[st.booleans()] * 3), st.integers(0, 1)),
+)
+# Noise biased towards the start bytes and plausible headers, so false starts are common.
+noise = st.lists(st.one_of(st.binary(max_size=40), st.just(p.START),
+                           st.just(p.START + bytes([p.VERSION])),
+                           st.sampled_from([p.START + bytes([p.VERSION, m, n])
+                                            for m, n in p.PAYLOAD_LEN.items()])),
+                 max_size=4).map(b''.join)
+
+
+@settings(max_examples=5000, **SETTINGS)
+@given(st.lists(st.tuples(noise, messages, st.integers(0, 65535)), max_size=6), noise,
+       st.integers(1, 64))
+def test_valid_frames_in_noise_are_all_found(parts, tail, chunk):
+    stream = bytearray()
+    sent = []
+    for pre, msg, seq in parts:
+        frame = p.encode(msg, seq)
+        stream += pre + frame
+        sent.append(frame)
+    # A stream goes on: padding longer than a frame lets a false start near the end resolve.
+    stream += tail + bytes(p.MAX_FRAME)
+    parser = p.FrameParser()
+    got = []
+    for i in range(0, len(stream), chunk):
+        got += parser.feed(bytes(stream[i:i + chunk]))
+    _check_accepted(got)
+    raws = [f.raw for f in got]
+    # In order as a subsequence (noise could, with probability ~2^-40, hold a frame of its own).
+    it = iter(raws)
+    assert all(any(r == s for r in it) for s in sent), (sent, raws)
+
+
+@st.composite
+def mutated(draw):
+    frames = [p.encode(draw(messages), draw(st.integers(0, 65535)))
+              for _ in range(draw(st.integers(1, 5)))]
+    stream = bytearray(b''.join(frames))
+    for _ in range(draw(st.integers(1, 6))):
+        kind = draw(st.sampled_from(['flip', 'insert', 'delete', 'dup']))
+        i = draw(st.integers(0, max(0, len(stream) - 1)))
+        if kind == 'flip' and stream:
+            stream[i] ^= 1 << draw(st.integers(0, 7))
+        elif kind == 'insert':
+            stream[i:i] = draw(st.binary(min_size=1, max_size=8))
+        elif kind == 'delete' and stream:
+            del stream[i:i + draw(st.integers(1, 4))]
+        elif kind == 'dup':
+            stream[i:i] = stream[i:i + draw(st.integers(1, 12))]
+    return frames, bytes(stream)
+
+
+@settings(max_examples=5000, **SETTINGS)
+@given(mutated(), st.integers(1, 64))
+def test_mutated_streams_never_raise_nor_pass_a_bad_crc(case, chunk):
+    frames, stream = case
+    parser = p.FrameParser()
+    got = []
+    for i in range(0, len(stream), chunk):
+        got += parser.feed(stream[i:i + chunk])
+    # A mutated frame may still be accepted when its CRC happens to match (a 16-bit CRC lets
+    # about 1 in 65536 damaged candidates through); a frame whose CRC is wrong never is.
+    _check_accepted(got)
+    # Frames that survived untouched and stand alone are found.
+    for f in frames:
+        if stream.count(f) and f not in [g.raw for g in got]:
+            # Only possible if a corrupted frame right before it still waits for bytes.
+            rest = parser.feed(bytes(p.MAX_FRAME))
+            assert f in [g.raw for g in rest], f

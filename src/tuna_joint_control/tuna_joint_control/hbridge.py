@@ -1,0 +1,160 @@
+"""ROS-free core of the H-bridge bridge: calibration of the raw telemetry and the command guard.
+
+Calibration (SI units, radians):
+    theta_i = direction_i * (hall_i - zero_i) * 2 pi / 4096                       (rad)
+    omega   = gyro_lsb * gyro_raw - gyro_bias                                     (rad/s)
+    a       = accel_lsb * accel_raw - accel_bias                                  (m/s^2)
+    i_k     = 1e-3 * current_raw (A), V_bus = 1e-3 * bus_raw (V)
+
+Command guard (explicit times, s): per joint the latest coil command; a non-finite voltage is
+refused (that joint off, counted), a voltage beyond max_voltage is limited (counted); a joint
+whose last command is older than timeout_s is off. The frame to send always satisfies
+|V| <= max_voltage and carries enable only for fresh, enabled, finite commands.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import List, Optional, Sequence, Tuple
+
+from . import protocol as p
+
+GRAVITY = 9.80665
+GYRO_LSB = p.GYRO_LSB_DPS * math.pi / 180.0   # rad/s per count (MPU6050 +-500 dps)
+ACCEL_LSB = p.ACCEL_LSB_G * GRAVITY            # m/s^2 per count (MPU6050 +-2 g)
+
+
+@dataclass
+class Calibration:
+    """Raw counts -> SI. hall_zero: count of the straight joint; direction: +1 or -1."""
+
+    hall_zero: Sequence[int] = (p.HALL_ZERO,) * p.N_JOINTS
+    direction: Sequence[float] = (1.0,) * p.N_JOINTS
+    gyro_lsb: float = GYRO_LSB
+    accel_lsb: float = ACCEL_LSB
+    gyro_bias: Sequence[float] = (0.0, 0.0, 0.0)
+    accel_bias: Sequence[float] = (0.0, 0.0, 0.0)
+
+    def problems(self) -> List[str]:
+        out = []
+        if len(self.hall_zero) != p.N_JOINTS or not all(
+                0 <= z < p.HALL_COUNTS for z in self.hall_zero):
+            out.append(f'hall_zero_counts needs {p.N_JOINTS} counts in [0, {p.HALL_COUNTS})')
+        if len(self.direction) != p.N_JOINTS or \
+                not all(d in (1.0, -1.0) for d in self.direction):
+            out.append(f'joint_direction needs {p.N_JOINTS} values, each +1 or -1')
+        for name in ('gyro_lsb', 'accel_lsb'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                out.append(f'{name} must be a positive number')
+        for name in ('gyro_bias', 'accel_bias'):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                out.append(f'{name} needs 3 finite values (x, y, z)')
+        return out
+
+    def joint_angles(self, hall: Sequence[int]) -> List[float]:
+        """rad; the difference is wrapped to one turn so a zero near 0 or 4095 works."""
+        res = 2.0 * math.pi / p.HALL_COUNTS
+        out = []
+        for h, z, d in zip(hall, self.hall_zero, self.direction):
+            c = (h - z + p.HALL_COUNTS // 2) % p.HALL_COUNTS - p.HALL_COUNTS // 2
+            out.append(d * c * res)
+        return out
+
+    def gyro(self, raw: Sequence[int]) -> Tuple[float, float, float]:
+        return tuple(self.gyro_lsb * r - b for r, b in zip(raw, self.gyro_bias))
+
+    def accel(self, raw: Sequence[int]) -> Tuple[float, float, float]:
+        return tuple(self.accel_lsb * r - b for r, b in zip(raw, self.accel_bias))
+
+
+def telemetry_problem(t: p.Telemetry) -> Optional[str]:
+    """Why a CRC-valid telemetry frame still cannot be true (None if plausible)."""
+    if any(h >= p.HALL_COUNTS for h in t.hall):
+        return 'Hall count beyond 12 bits'
+    return None
+
+
+@dataclass
+class _Joint:
+    voltage: float = 0.0
+    enable: bool = False
+    drive_mode: int = 0
+    t: Optional[float] = None
+
+
+@dataclass
+class GuardCounters:
+    commands: int = 0
+    rejected: int = 0      # non-finite voltage or bad drive mode
+    limited: int = 0       # |V| > max_voltage, saturated
+    timeouts: int = 0      # joints switched off for want of commands
+
+
+@dataclass
+class CommandGuard:
+    """The last word on what goes to the coils."""
+
+    max_voltage: float
+    timeout_s: float = 0.1
+    n: int = p.N_JOINTS
+    counters: GuardCounters = field(default_factory=GuardCounters)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_voltage) and 0 <= self.max_voltage
+                <= p.MAX_VOLTAGE_WIRE):
+            raise ValueError(f'max_voltage must be in [0, {p.MAX_VOLTAGE_WIRE}] V')
+        if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
+            raise ValueError('timeout_s must be positive')
+        self._joints = [_Joint() for _ in range(self.n)]
+        self._timed_out = [False] * self.n
+
+    def update(self, joint: int, voltage: float, enable: bool, drive_mode: int,
+               now: float) -> Optional[str]:
+        """Take a command for joint (1-based) at time now (s); returns 'rejected',
+        'limited' or None."""
+        j = self._joints[joint - 1]
+        self.counters.commands += 1
+        event = None
+        if not math.isfinite(voltage) or drive_mode not in (0, 1):
+            self.counters.rejected += 1
+            j.voltage, j.enable, event = 0.0, False, 'rejected'
+        else:
+            if abs(voltage) > self.max_voltage:
+                self.counters.limited += 1
+                voltage = math.copysign(self.max_voltage, voltage)
+                event = 'limited'
+            j.voltage, j.enable, j.drive_mode = float(voltage), bool(enable), drive_mode
+        j.t = now
+        self._timed_out[joint - 1] = False
+        return event
+
+    def fresh(self, joint: int, now: float) -> bool:
+        j = self._joints[joint - 1]
+        return j.t is not None and now - j.t < self.timeout_s
+
+    def any_enabled(self, now: float) -> bool:
+        return any(j.enable and self.fresh(i + 1, now) for i, j in enumerate(self._joints))
+
+    def check_timeouts(self, now: float) -> bool:
+        """True when a joint has just gone stale (a disabling frame should go out now)."""
+        changed = False
+        for i, j in enumerate(self._joints):
+            if j.enable and not self.fresh(i + 1, now) and not self._timed_out[i]:
+                self._timed_out[i] = True
+                self.counters.timeouts += 1
+                changed = True
+        return changed
+
+    def output(self, now: float) -> p.CoilCommand:
+        """The command frame content at time now: stale or disabled joints at 0 V, off."""
+        volts, enable, modes = [], [], []
+        for i, j in enumerate(self._joints):
+            on = j.enable and self.fresh(i + 1, now)
+            volts.append(j.voltage if on else 0.0)
+            enable.append(on)
+            if on:
+                modes.append(j.drive_mode)
+        return p.CoilCommand(tuple(volts), tuple(enable), max(modes) if modes else 0)

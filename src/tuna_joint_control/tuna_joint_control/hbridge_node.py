@@ -1,0 +1,370 @@
+"""H-bridge bridge node: the graph's side of the serial link to the fish's board.
+
+It publishes and subscribes what the simulator does (joint_states, imu, odom when the board
+reports ground truth; joint<i>/coil_command), so the rest of the graph cannot tell them apart.
+The board owns time: every sample is stamped with the board clock mapped to host (ROS wall)
+time by protocol.ClockMap. Protocol: docs/protocol.md (tuna_joint_control.protocol).
+
+Threads: a reader thread owns the port (open, read, parse, publish, reconnect with backoff);
+coil commands and timers run in the executor and write under a lock.
+
+Safety: coils are enabled only while fresh coil commands with enable arrive; a joint without a
+command for command_timeout (wall time) is commanded 0 V and disabled; voltages beyond
+max_voltage are limited and NaN/inf refused (both counted); the board's own watchdog cuts the
+coils if this node goes silent for board_watchdog.
+"""
+
+import math
+import threading
+import time
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Imu, JointState
+import serial
+from tuna_common import names, qos
+from tuna_common.node_main import run
+from tuna_common.params import declare
+from tuna_msgs.msg import CoilCommand
+
+from . import protocol as p
+from .hbridge import Calibration, CommandGuard, telemetry_problem
+
+HEARTBEAT_PERIOD_S = 0.1
+CONFIG_RETRY_S = 0.5
+
+
+class HBridgeNode(Node):
+
+    def __init__(self) -> None:
+        super().__init__('hbridge')
+        self.n = declare(self, 'n_joints', 3, 'number of joints (the board has 3 bridges)',
+                         3, 3, read_only=True)
+        self.port = declare(self, 'port', '/dev/ttyUSB0', 'serial device of the board',
+                            read_only=True)
+        self.baud = declare(self, 'baud', p.DEFAULT_BAUD, 'baud rate', 9600, 4_000_000,
+                            read_only=True)
+        rate = declare(self, 'telemetry_rate', 100, 'telemetry rate asked of the board',
+                       10, 1000, unit='Hz', read_only=True)
+        self.cmd_timeout = declare(self, 'command_timeout', 0.1,
+                                   'coil-command age after which a joint is switched off',
+                                   0.01, 1.0, unit='s', read_only=True)
+        wd = declare(self, 'board_watchdog', 0.1,
+                     'silence after which the board cuts the coils on its own',
+                     0.01, 1.0, unit='s', read_only=True)
+        vmax = declare(self, 'max_voltage', 13.5, 'limit of every commanded coil voltage',
+                       0.0, p.MAX_VOLTAGE_WIRE, unit='V', read_only=True)
+        imax = declare(self, 'max_current', 12.0, 'coil current at which the board cuts',
+                       0.0, 32.767, unit='A', read_only=True)
+        self.want_truth = declare(self, 'ground_truth', True,
+                                  'ask for ground truth (emulator) and publish odom',
+                                  read_only=True)
+        self.backoff_min = declare(self, 'reconnect_min', 0.05, 'first reconnect delay',
+                                   0.01, 10.0, unit='s', read_only=True)
+        self.backoff_max = declare(self, 'reconnect_max', 1.0, 'longest reconnect delay',
+                                   0.01, 60.0, unit='s', read_only=True)
+        self.link_timeout = declare(self, 'link_timeout', 0.5,
+                                    'silence of the board after which the port is reopened',
+                                    0.05, 10.0, unit='s', read_only=True)
+        zero = declare(self, 'hall_zero_counts', [p.HALL_ZERO] * 3,
+                       'Hall count of each straight joint', read_only=True)
+        direction = declare(self, 'joint_direction', [1.0, 1.0, 1.0],
+                            'sign of each Hall sensor (+1 or -1)', read_only=True)
+        gyro_lsb = declare(self, 'gyro_lsb', Calibration.gyro_lsb, 'gyro scale', 1e-9, 1.0,
+                           unit='rad/s per count', read_only=True)
+        accel_lsb = declare(self, 'accel_lsb', Calibration.accel_lsb, 'accelerometer scale',
+                            1e-9, 1.0, unit='m/s^2 per count', read_only=True)
+        gyro_bias = declare(self, 'gyro_bias', [0.0, 0.0, 0.0], 'gyro bias x, y, z',
+                            unit='rad/s', read_only=True)
+        accel_bias = declare(self, 'accel_bias', [0.0, 0.0, 0.0],
+                             'accelerometer bias x, y, z', unit='m/s^2', read_only=True)
+        if self.backoff_max < self.backoff_min:
+            raise InvalidParameterValueException('reconnect_max', self.backoff_max,
+                                                 'must not be below reconnect_min')
+        self.cal = Calibration(list(zero), [float(d) for d in direction], gyro_lsb,
+                               accel_lsb, list(gyro_bias), list(accel_bias))
+        problems = self.cal.problems()
+        if problems:
+            raise ValueError('calibration refused: ' + '; '.join(problems))
+        self.config = p.Config(int(rate), int(round(wd * 1000)), vmax, imax,
+                               bool(self.want_truth))
+        self.guard = CommandGuard(vmax, self.cmd_timeout)
+        self.names = [names.joint_name(i) for i in range(1, self.n + 1)]
+
+        self.js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
+        self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
+        self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
+        for i in range(1, self.n + 1):
+            self.create_subscription(CoilCommand, names.coil_command(i),
+                                     lambda m, j=i: self._on_command(j, m), qos.STREAM)
+
+        self.parser = p.FrameParser()
+        self.seq = p.Sequencer()
+        self.clock_map = p.ClockMap()
+        self.lock = threading.Lock()
+        self.ser: Optional[serial.Serial] = None
+        self.connected = False
+        self.reconnects = 0
+        self.connect_failures = 0
+        self.last_error = ''
+        self.configured = False
+        self.board_config: Optional[p.Config] = None
+        self.last_rx = 0.0
+        self.last_telemetry = 0.0
+        self.board_status = 0
+        self.board_errors = {}
+        self.bad_values = 0
+        self.telemetry_count = 0
+        self.commands_sent = 0
+        self.write_errors = 0
+        self._last_config_tx = 0.0
+        self._last_idle_tx = 0.0
+        self._last_hb = 0.0
+        self._prev_errors = 0
+        self._stop = threading.Event()
+
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(min(0.01, self.cmd_timeout / 10.0), self._on_tick, clock=wall)
+        self.create_timer(1.0, self._publish_status, clock=wall)
+        self.reader = threading.Thread(target=self._reader, name='hbridge-reader', daemon=True)
+        self.reader.start()
+
+    # ------------------------------------------------------------------ commands (executor)
+    def _on_command(self, joint: int, msg: CoilCommand) -> None:
+        now = time.monotonic()
+        event = self.guard.update(joint, float(msg.voltage), bool(msg.enable),
+                                  int(msg.drive_mode), now)
+        if event == 'rejected':
+            self.get_logger().warn(f'joint {joint}: refused coil command {msg.voltage} V '
+                                   f'(drive mode {msg.drive_mode}): coil off',
+                                   throttle_duration_sec=2.0)
+        elif event == 'limited':
+            self.get_logger().warn(f'joint {joint}: {msg.voltage:.2f} V limited to '
+                                   f'{self.guard.max_voltage} V', throttle_duration_sec=2.0)
+        self._send_command(now)
+
+    def _send_command(self, now: float) -> None:
+        self._write(self.seq.frame(self.guard.output(now)))
+        self.commands_sent += 1
+
+    def _on_tick(self) -> None:
+        now = time.monotonic()
+        if self.guard.check_timeouts(now):
+            self.get_logger().warn(f'no coil command for {self.cmd_timeout} s: coils off')
+            self._send_command(now)
+        elif not self.guard.any_enabled(now) and now - self._last_idle_tx > HEARTBEAT_PERIOD_S:
+            self._last_idle_tx = now
+            self._send_command(now)   # keep saying "off" (a lost frame must not matter)
+        if now - self._last_hb > HEARTBEAT_PERIOD_S:
+            self._last_hb = now
+            self._write(self.seq.frame(p.Heartbeat(int(now * 1e6) & 0xFFFFFFFF,
+                                                   1 if self.guard.any_enabled(now) else 0)))
+        if self.connected and not self.configured and \
+                now - self._last_config_tx > CONFIG_RETRY_S:
+            self._last_config_tx = now
+            self._write(self.seq.frame(self.config))
+
+    def _write(self, data: bytes) -> None:
+        with self.lock:
+            ser = self.ser
+            if ser is None or not self.connected:
+                return
+            try:
+                ser.write(data)
+            except (serial.SerialException, OSError) as exc:
+                self.write_errors += 1
+                self.last_error = f'write: {exc}'
+                self.connected = False   # the reader thread reopens
+
+    # ------------------------------------------------------------------ link (reader thread)
+    def _open(self) -> bool:
+        try:
+            ser = serial.Serial(self.port, self.baud, timeout=0.02, write_timeout=0.05)
+            ser.reset_input_buffer()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self.last_error = f'open {self.port}: {exc}'
+            return False
+        self.parser.reset()
+        self.clock_map.reset()
+        with self.lock:
+            self.ser = ser
+            self.connected = True
+            self.configured = False
+            self._last_config_tx = 0.0
+        self.last_rx = time.monotonic()
+        return True
+
+    def _close(self) -> None:
+        with self.lock:
+            ser, self.ser = self.ser, None
+            self.connected = False
+        if ser is not None:
+            try:
+                ser.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    def _reader(self) -> None:
+        backoff = self.backoff_min
+        first = True
+        while not self._stop.is_set():
+            if not self._open():
+                self.connect_failures += 1
+                if self.connect_failures == 1 or self.connect_failures % 20 == 0:
+                    self.get_logger().warn(f'{self.last_error}; retrying')
+                self._stop.wait(backoff)
+                backoff = min(2.0 * backoff, self.backoff_max)
+                continue
+            backoff = self.backoff_min
+            if not first:
+                self.reconnects += 1
+            first = False
+            self.get_logger().info(f'connected to the board on {self.port}')
+            self._read_until_lost()
+            self._close()
+            if not self._stop.is_set():
+                self.get_logger().warn(f'link lost ({self.last_error}); reconnecting')
+
+    def _read_until_lost(self) -> None:
+        ser = self.ser
+        while not self._stop.is_set() and self.connected:
+            try:
+                data = ser.read(max(1, ser.in_waiting))
+            except (serial.SerialException, OSError, TypeError) as exc:
+                self.last_error = f'read: {exc}'
+                return
+            now = time.monotonic()
+            if not data:
+                if now - self.last_rx > self.link_timeout:
+                    self.last_error = f'board silent for {self.link_timeout} s'
+                    return
+                continue
+            self.last_rx = now
+            host = self.get_clock().now().nanoseconds * 1e-9
+            for f in self.parser.feed(data):
+                self._on_frame(f, host)
+
+    def _on_frame(self, f: p.Frame, host: float) -> None:
+        msg = f.message()
+        if isinstance(msg, p.Telemetry):
+            why = telemetry_problem(msg)
+            if why:
+                self.bad_values += 1
+                return
+            self.board_status = msg.status
+            self.last_telemetry = time.monotonic()
+            self.telemetry_count += 1
+            self._publish_telemetry(msg, self.clock_map.update(msg.t_us, host))
+        elif isinstance(msg, p.GroundTruth):
+            stamp = self.clock_map.to_host(msg.t_us)
+            if self.want_truth and stamp is not None:
+                self._publish_truth(msg, stamp)
+        elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG_ACK:
+            self.board_config = msg
+            self.configured = True
+            self.get_logger().info(f'board configured: {msg}')
+        elif isinstance(msg, p.ErrorReport):
+            key = p.ERROR_NAMES.get(msg.code, f'code_{msg.code}')
+            self.board_errors[key] = self.board_errors.get(key, 0) + 1
+            if msg.code in (p.ERR_WATCHDOG, p.ERR_OVERCURRENT, p.ERR_CONFIG_REJECTED):
+                self.get_logger().warn(f'board reports {key}', throttle_duration_sec=1.0)
+
+    @staticmethod
+    def _stamp(t: float):
+        return Time(nanoseconds=int(round(t * 1e9))).to_msg()
+
+    def _publish_telemetry(self, t: p.Telemetry, stamp_s: float) -> None:
+        stamp = self._stamp(stamp_s)
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = self.names
+        js.position = self.cal.joint_angles(t.hall)
+        self.js_pub.publish(js)
+        gx, gy, gz = self.cal.gyro(t.gyro)
+        ax, ay, az = self.cal.accel(t.accel)
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.header.frame_id = names.FRAME_IMU
+        imu.orientation_covariance[0] = -1.0  # the MPU6050 gives no orientation
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = gx, gy, gz
+        imu.linear_acceleration.x = ax
+        imu.linear_acceleration.y = ay
+        imu.linear_acceleration.z = az
+        self.imu_pub.publish(imu)
+
+    def _publish_truth(self, g: p.GroundTruth, stamp_s: float) -> None:
+        od = Odometry()
+        od.header.stamp = self._stamp(stamp_s)
+        od.header.frame_id = names.FRAME_ODOM
+        od.child_frame_id = names.FRAME_BASE
+        x, y, psi = g.pose
+        od.pose.pose.position.x, od.pose.pose.position.y = float(x), float(y)
+        od.pose.pose.orientation.z = math.sin(0.5 * psi)
+        od.pose.pose.orientation.w = math.cos(0.5 * psi)
+        vx, vy, wz = g.twist
+        od.twist.twist.linear.x, od.twist.twist.linear.y = float(vx), float(vy)
+        od.twist.twist.angular.z = float(wz)
+        self.odom_pub.publish(od)
+
+    # ------------------------------------------------------------------ status
+    def link_stats(self) -> dict:
+        s = self.parser.stats
+        return dict(connected=self.connected, configured=self.configured,
+                    frames=s.frames, telemetry=self.telemetry_count, bytes=s.bytes,
+                    bad_crc=s.bad_crc, bad_length=s.bad_length, bad_version=s.bad_version,
+                    unknown_id=s.unknown_id, bad_values=self.bad_values,
+                    skipped_bytes=s.skipped_bytes, seq_gaps=s.seq_gaps,
+                    lost_frames=s.lost_frames, reconnects=self.reconnects,
+                    connect_failures=self.connect_failures, write_errors=self.write_errors,
+                    commands_in=self.guard.counters.commands,
+                    commands_rejected=self.guard.counters.rejected,
+                    commands_limited=self.guard.counters.limited,
+                    command_timeouts=self.guard.counters.timeouts,
+                    frames_out=self.commands_sent, board_status=self.board_status,
+                    **{f'board_{k}': v for k, v in self.board_errors.items()})
+
+    def _publish_status(self) -> None:
+        st_vals = self.link_stats()
+        now = time.monotonic()
+        errors = (st_vals['bad_crc'] + st_vals['bad_length'] + st_vals['bad_version']
+                  + st_vals['bad_values'])
+        fresh = self.connected and now - self.last_telemetry < 0.5
+        if not self.connected:
+            level, text = DiagnosticStatus.ERROR, f'disconnected: {self.last_error}'
+        elif not fresh:
+            level, text = DiagnosticStatus.ERROR, 'no telemetry'
+        elif errors > self._prev_errors or self.board_status & p.STATUS_WATCHDOG:
+            level, text = DiagnosticStatus.WARN, 'link errors' if errors > self._prev_errors \
+                else 'board watchdog tripped'
+        else:
+            level, text = DiagnosticStatus.OK, 'link up'
+        self._prev_errors = errors
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(name=f'{self.get_namespace().rstrip("/")}/{self.get_name()}',
+                              level=level, message=text, hardware_id=self.port)
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in st_vals.items()]
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+    def close(self) -> None:
+        """Coils off, then stop the reader."""
+        self.guard = CommandGuard(self.guard.max_voltage, self.guard.timeout_s)
+        self._send_command(time.monotonic())
+        self._stop.set()
+        self.reader.join(timeout=2.0)
+        self._close()
+
+
+def main(args=None) -> int:
+    return run(HBridgeNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

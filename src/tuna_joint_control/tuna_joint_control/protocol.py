@@ -1,0 +1,457 @@
+"""Serial protocol of the tuna H-bridge board, version 1 (ROS-free; the spec is docs/protocol.md).
+
+Frame (little-endian):
+
+    offset  size  field
+    0       2     start bytes 0xA5 0x5A
+    2       1     protocol version (1)
+    3       1     message id
+    4       1     payload length N (bytes; must equal the fixed length of the message id)
+    5       2     sequence number (uint16, per sender, +1 per frame, wraps)
+    7       N     payload
+    7+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over bytes 2 .. 7+N-1
+
+The parser (:class:`FrameParser`) is a byte-stream state machine: it never raises on input,
+counts and drops frames with a bad length, version or CRC and resynchronises one byte after a
+rejected start, so a valid frame that follows (or is embedded in) noise is still found.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import struct
+from typing import Dict, List, Optional, Tuple, Union
+
+START = b'\xa5\x5a'
+VERSION = 1
+HEADER_LEN = 7
+CRC_LEN = 2
+OVERHEAD = HEADER_LEN + CRC_LEN
+N_JOINTS = 3
+DEFAULT_BAUD = 921600
+
+# Message ids
+MSG_COIL_COMMAND = 0x01   # host -> board
+MSG_TELEMETRY = 0x02      # board -> host
+MSG_GROUND_TRUTH = 0x03   # board -> host (emulator extension; the real fish has none)
+MSG_HEARTBEAT = 0x04      # both ways
+MSG_CONFIG = 0x05         # host -> board
+MSG_CONFIG_ACK = 0x06     # board -> host: the configuration now in force
+MSG_ERROR = 0x07          # board -> host
+
+# Status flags of the telemetry (uint16)
+STATUS_COILS_ENABLED = 1 << 0   # at least one bridge is driving
+STATUS_WATCHDOG = 1 << 1        # command watchdog tripped: all coils off
+STATUS_OVERCURRENT = 1 << 2     # a coil current exceeded max_current: that bridge cut
+STATUS_VOLTAGE_LIMITED = 1 << 3  # a command beyond max_voltage was saturated
+STATUS_CONFIGURED = 1 << 4      # a CONFIG from the host is in force
+STATUS_RX_ERRORS = 1 << 5       # the board has dropped corrupt frames since the last telemetry
+
+# Error codes
+ERR_BAD_CRC = 1
+ERR_BAD_LENGTH = 2
+ERR_UNKNOWN_ID = 3
+ERR_CONFIG_REJECTED = 4
+ERR_WATCHDOG = 5
+ERR_OVERCURRENT = 6
+ERR_BAD_VERSION = 7
+ERROR_NAMES = {ERR_BAD_CRC: 'bad_crc', ERR_BAD_LENGTH: 'bad_length',
+               ERR_UNKNOWN_ID: 'unknown_id', ERR_CONFIG_REJECTED: 'config_rejected',
+               ERR_WATCHDOG: 'watchdog', ERR_OVERCURRENT: 'overcurrent',
+               ERR_BAD_VERSION: 'bad_version'}
+
+# Scales of the raw fields
+VOLT_LSB = 1e-3          # V per count (int16 millivolts: +-32.767 V)
+CURRENT_LSB = 1e-3       # A per count (int16 milliamps)
+BUS_LSB = 1e-3           # V per count (uint16 millivolts)
+HALL_COUNTS = 4096       # 12-bit Hall sensor over one turn
+HALL_ZERO = 2048         # count of a straight joint on the emulator (calibrated on the fish)
+GYRO_LSB_DPS = 1.0 / 65.5   # MPU6050 +-500 dps range: deg/s per count
+ACCEL_LSB_G = 1.0 / 16384.0  # MPU6050 +-2 g range: g per count
+MAX_VOLTAGE_WIRE = 32.767  # V, the largest voltage a command frame can carry
+
+_COIL = struct.Struct('<BBhhh')          # enable mask, drive mode, 3 x mV
+_TELEM = struct.Struct('<IHHHhhhhhhhhhHHH')  # t_us, 3 hall, 3 gyro, 3 accel, 3 mA, bus mV,
+#                                              status, last command seq
+_TRUTH = struct.Struct('<Iffffff')       # t_us, x, y, psi (m, m, rad), vx, vy, wz (body)
+_HEART = struct.Struct('<IB')            # sender time us, state
+_CONFIG = struct.Struct('<HHHHB')        # telemetry Hz, watchdog ms, max mV, max mA, truth
+_ERROR = struct.Struct('<BHH')           # code, related sequence, count
+
+PAYLOAD_LEN: Dict[int, int] = {
+    MSG_COIL_COMMAND: _COIL.size, MSG_TELEMETRY: _TELEM.size, MSG_GROUND_TRUTH: _TRUTH.size,
+    MSG_HEARTBEAT: _HEART.size, MSG_CONFIG: _CONFIG.size, MSG_CONFIG_ACK: _CONFIG.size,
+    MSG_ERROR: _ERROR.size,
+}
+MAX_FRAME = OVERHEAD + max(PAYLOAD_LEN.values())
+
+
+def _crc_table() -> List[int]:
+    table = []
+    for b in range(256):
+        c = b << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
+        table.append(c & 0xFFFF)
+    return table
+
+
+_TABLE = _crc_table()
+
+
+def crc16(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor)."""
+    t = _TABLE
+    for b in data:
+        crc = ((crc << 8) & 0xFFFF) ^ t[((crc >> 8) ^ b) & 0xFF]
+    return crc
+
+
+class ProtocolError(ValueError):
+    """A message that cannot be encoded (out of range, wrong shape) or decoded."""
+
+
+# ---------------------------------------------------------------------- messages
+@dataclass
+class CoilCommand:
+    """Host -> board. volts: per joint, V (sent as int16 mV); enable: per joint;
+    drive_mode: 0 cruise, 1 burst."""
+
+    volts: Tuple[float, ...]
+    enable: Tuple[bool, ...]
+    drive_mode: int = 0
+
+
+@dataclass
+class Telemetry:
+    """Board -> host, raw as the board reads it.
+
+    t_us: board clock (uint32 us, wraps after 71.6 min); hall: 3 x 12-bit counts;
+    gyro, accel: MPU6050 raw int16 (x, y, z); current_ma: 3 x int16 mA; bus_mv: uint16 mV;
+    status: STATUS_* flags; last_cmd_seq: sequence number of the last coil command applied.
+    """
+
+    t_us: int
+    hall: Tuple[int, int, int]
+    gyro: Tuple[int, int, int]
+    accel: Tuple[int, int, int]
+    current_ma: Tuple[int, int, int]
+    bus_mv: int
+    status: int
+    last_cmd_seq: int
+
+
+@dataclass
+class GroundTruth:
+    """Emulator extension: head pose (m, m, rad) in odom and twist (m/s, m/s, rad/s) in
+    base_link, at board time t_us."""
+
+    t_us: int
+    pose: Tuple[float, float, float]
+    twist: Tuple[float, float, float]
+
+
+@dataclass
+class Heartbeat:
+    """Both ways, 10 Hz. t_us: sender's clock; state: 0 idle, 1 driving, 2 watchdog."""
+
+    t_us: int
+    state: int = 0
+
+
+@dataclass
+class Config:
+    """Host -> board (CONFIG) and board -> host (CONFIG_ACK, the values in force).
+
+    telemetry_hz: 10..1000; watchdog_ms: 10..1000; max_voltage: V (0..32.767);
+    max_current: A (0..32.767); ground_truth: ask for GROUND_TRUTH frames if the board has any.
+    """
+
+    telemetry_hz: int = 100
+    watchdog_ms: int = 100
+    max_voltage: float = 13.5
+    max_current: float = 12.0
+    ground_truth: bool = True
+
+    def problems(self) -> List[str]:
+        p = []
+        if not 10 <= self.telemetry_hz <= 1000:
+            p.append(f'telemetry_hz {self.telemetry_hz} outside [10, 1000]')
+        if not 10 <= self.watchdog_ms <= 1000:
+            p.append(f'watchdog_ms {self.watchdog_ms} outside [10, 1000]')
+        for name in ('max_voltage', 'max_current'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= MAX_VOLTAGE_WIRE):
+                p.append(f'{name} {v} outside [0, {MAX_VOLTAGE_WIRE}]')
+        return p
+
+
+@dataclass
+class ErrorReport:
+    """Board -> host. code: ERR_*; seq: sequence number concerned (0 if none); count: how
+    many of this error the board has seen (uint16, saturating)."""
+
+    code: int
+    seq: int = 0
+    count: int = 0
+
+
+Message = Union[CoilCommand, Telemetry, GroundTruth, Heartbeat, Config, ErrorReport]
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+def encode_payload(msg: Message, msg_id: Optional[int] = None) -> Tuple[int, bytes]:
+    """(message id, payload bytes) of a message; ProtocolError if it cannot be sent."""
+    if isinstance(msg, CoilCommand):
+        if len(msg.volts) != N_JOINTS or len(msg.enable) != N_JOINTS:
+            raise ProtocolError(f'a coil command needs {N_JOINTS} voltages and enables')
+        mv = []
+        for v in msg.volts:
+            if not math.isfinite(v) or abs(v) > MAX_VOLTAGE_WIRE:
+                raise ProtocolError(f'coil voltage {v} V is not finite or beyond '
+                                    f'{MAX_VOLTAGE_WIRE} V')
+            mv.append(_i16(v / VOLT_LSB))
+        mask = sum(1 << i for i, e in enumerate(msg.enable) if e)
+        if msg.drive_mode not in (0, 1):
+            raise ProtocolError(f'drive mode must be 0 or 1, got {msg.drive_mode}')
+        return MSG_COIL_COMMAND, _COIL.pack(mask, msg.drive_mode, *mv)
+    if isinstance(msg, Telemetry):
+        return MSG_TELEMETRY, _TELEM.pack(msg.t_us & 0xFFFFFFFF, *msg.hall, *msg.gyro,
+                                          *msg.accel, *msg.current_ma, msg.bus_mv, msg.status,
+                                          msg.last_cmd_seq & 0xFFFF)
+    if isinstance(msg, GroundTruth):
+        return MSG_GROUND_TRUTH, _TRUTH.pack(msg.t_us & 0xFFFFFFFF, *msg.pose, *msg.twist)
+    if isinstance(msg, Heartbeat):
+        return MSG_HEARTBEAT, _HEART.pack(msg.t_us & 0xFFFFFFFF, msg.state)
+    if isinstance(msg, Config):
+        p = msg.problems()
+        if p:
+            raise ProtocolError('invalid configuration: ' + '; '.join(p))
+        mid = MSG_CONFIG if msg_id is None else msg_id
+        return mid, _CONFIG.pack(msg.telemetry_hz, msg.watchdog_ms,
+                                 int(round(msg.max_voltage * 1000)),
+                                 int(round(msg.max_current * 1000)), int(msg.ground_truth))
+    if isinstance(msg, ErrorReport):
+        return MSG_ERROR, _ERROR.pack(msg.code, msg.seq & 0xFFFF, min(msg.count, 0xFFFF))
+    raise ProtocolError(f'cannot encode {type(msg).__name__}')
+
+
+def decode_payload(msg_id: int, payload: bytes) -> Message:
+    """The message of a frame whose length was checked; ProtocolError for an unknown id."""
+    if msg_id == MSG_COIL_COMMAND:
+        mask, mode, *mv = _COIL.unpack(payload)
+        return CoilCommand(tuple(m * VOLT_LSB for m in mv),
+                           tuple(bool(mask >> i & 1) for i in range(N_JOINTS)), mode)
+    if msg_id == MSG_TELEMETRY:
+        v = _TELEM.unpack(payload)
+        return Telemetry(v[0], tuple(v[1:4]), tuple(v[4:7]), tuple(v[7:10]),
+                         tuple(v[10:13]), v[13], v[14], v[15])
+    if msg_id == MSG_GROUND_TRUTH:
+        v = _TRUTH.unpack(payload)
+        return GroundTruth(v[0], tuple(v[1:4]), tuple(v[4:7]))
+    if msg_id == MSG_HEARTBEAT:
+        return Heartbeat(*_HEART.unpack(payload))
+    if msg_id in (MSG_CONFIG, MSG_CONFIG_ACK):
+        hz, wd, mv, ma, gt = _CONFIG.unpack(payload)
+        return Config(hz, wd, mv / 1000.0, ma / 1000.0, bool(gt))
+    if msg_id == MSG_ERROR:
+        return ErrorReport(*_ERROR.unpack(payload))
+    raise ProtocolError(f'unknown message id 0x{msg_id:02x}')
+
+
+def encode_frame(msg_id: int, seq: int, payload: bytes) -> bytes:
+    """One frame around a payload (the payload length is not checked against the id)."""
+    if len(payload) > 255:
+        raise ProtocolError('payload longer than 255 bytes')
+    body = struct.pack('<BBBH', VERSION, msg_id, len(payload), seq & 0xFFFF) + payload
+    return START + body + struct.pack('<H', crc16(body))
+
+
+def encode(msg: Message, seq: int, msg_id: Optional[int] = None) -> bytes:
+    """The frame of a message with sequence number ``seq``."""
+    mid, payload = encode_payload(msg, msg_id)
+    return encode_frame(mid, seq, payload)
+
+
+@dataclass
+class Frame:
+    """A frame that passed the checks: id, sequence number, payload and its raw bytes."""
+
+    msg_id: int
+    seq: int
+    payload: bytes
+    raw: bytes
+
+    def message(self) -> Message:
+        return decode_payload(self.msg_id, self.payload)
+
+
+@dataclass
+class LinkStats:
+    """Counters of one receiving end (all monotonic)."""
+
+    frames: int = 0
+    bytes: int = 0
+    bad_crc: int = 0
+    bad_length: int = 0
+    bad_version: int = 0
+    unknown_id: int = 0
+    skipped_bytes: int = 0   # bytes discarded while hunting for a start
+    seq_gaps: int = 0        # events where the sequence number jumped
+    lost_frames: int = 0     # frames missing according to the sequence numbers
+    per_id: Dict[int, int] = field(default_factory=dict)
+
+    def as_dict(self) -> Dict[str, int]:
+        return {k: v for k, v in self.__dict__.items() if k != 'per_id'}
+
+
+class FrameParser:
+    """Incremental parser: ``feed(data)`` returns the frames completed by ``data``.
+
+    Never raises on input. A candidate start whose header is impossible (unknown version, a
+    length that is not the id's) or whose CRC fails is counted and dropped, and the search
+    resumes one byte after it, so no byte of a later valid frame is lost. Sequence gaps are
+    counted per message id.
+    """
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.stats = LinkStats()
+        self._last_seq: Dict[int, int] = {}
+
+    def reset(self) -> None:
+        """Forget buffered bytes and sequence history (after a reconnect); keep counters."""
+        self.buf.clear()
+        self._last_seq.clear()
+
+    def feed(self, data: bytes) -> List[Frame]:
+        self.stats.bytes += len(data)
+        buf = self.buf
+        buf += data
+        out: List[Frame] = []
+        pos = 0
+        n = len(buf)
+        while True:
+            i = buf.find(START, pos)
+            if i < 0:
+                # Keep a trailing 0xA5: it may be the first half of a start.
+                keep = 1 if n and buf[-1] == START[0] else 0
+                self.stats.skipped_bytes += n - pos - keep
+                pos = n - keep
+                break
+            self.stats.skipped_bytes += i - pos
+            pos = i
+            if n - i < HEADER_LEN:
+                break
+            ver, mid, length = buf[i + 2], buf[i + 3], buf[i + 4]
+            if ver != VERSION:
+                self.stats.bad_version += 1
+                pos = i + 1
+                continue
+            expected = PAYLOAD_LEN.get(mid)
+            if expected is None:
+                self.stats.unknown_id += 1
+                pos = i + 1
+                continue
+            if length != expected:
+                self.stats.bad_length += 1
+                pos = i + 1
+                continue
+            end = i + HEADER_LEN + length + CRC_LEN
+            if end > n:
+                break
+            crc = buf[end - 2] | buf[end - 1] << 8
+            if crc16(buf[i + 2:end - 2]) != crc:
+                self.stats.bad_crc += 1
+                pos = i + 1
+                continue
+            seq = buf[i + 5] | buf[i + 6] << 8
+            out.append(Frame(mid, seq, bytes(buf[i + HEADER_LEN:end - 2]), bytes(buf[i:end])))
+            self._count(mid, seq)
+            pos = end
+        del buf[:pos]
+        return out
+
+    def _count(self, mid: int, seq: int) -> None:
+        s = self.stats
+        s.frames += 1
+        s.per_id[mid] = s.per_id.get(mid, 0) + 1
+        last = self._last_seq.get(mid)
+        if last is not None:
+            gap = (seq - last - 1) & 0xFFFF
+            if 0 < gap < 0x8000:
+                s.seq_gaps += 1
+                s.lost_frames += gap
+        self._last_seq[mid] = seq
+
+
+class Sequencer:
+    """Sequence numbers of one sender, one counter per message id (uint16, wrapping)."""
+
+    def __init__(self) -> None:
+        self._next: Dict[int, int] = {}
+
+    def next(self, msg_id: int) -> int:
+        s = self._next.get(msg_id, 0)
+        self._next[msg_id] = (s + 1) & 0xFFFF
+        return s
+
+    def frame(self, msg: Message, msg_id: Optional[int] = None) -> bytes:
+        mid, payload = encode_payload(msg, msg_id)
+        return encode_frame(mid, self.next(mid), payload)
+
+
+class ClockMap:
+    """Maps the board clock (uint32 us, wrapping) to host time (s).
+
+    The offset host - board is estimated as the smallest seen over a sliding window of
+    samples (the transport only ever delays a frame), so a delayed frame does not shift the
+    map; the window lets the map follow a slow drift of the board's crystal. Explicit times:
+    the caller passes the host receive time of each frame. When a less delayed frame lowers the
+    offset, host times are kept increasing (never before the previous one plus 1 us) so
+    consumers never see time go backwards.
+    """
+
+    def __init__(self, window: int = 500) -> None:
+        self.window = window
+        self._offsets: List[float] = []
+        self._last_raw: Optional[int] = None
+        self._wraps = 0
+        self._last_out: Optional[Tuple[float, float]] = None   # (board s, host s)
+
+    def reset(self) -> None:
+        """A new connection (the board may have restarted): forget everything."""
+        self._offsets.clear()
+        self._last_raw = None
+        self._wraps = 0
+        self._last_out = None
+
+    def board_seconds(self, t_us: int) -> float:
+        """Unwrapped board time (s) of a raw uint32 us stamp."""
+        if self._last_raw is not None and t_us < self._last_raw and \
+                self._last_raw - t_us > 0x80000000:
+            self._wraps += 1
+        self._last_raw = t_us
+        return (self._wraps * 2 ** 32 + t_us) * 1e-6
+
+    def to_host(self, t_us: int) -> Optional[float]:
+        """Host time (s) of a board stamp with the current map (None before any sample)."""
+        if not self._offsets:
+            return None
+        return self.board_seconds(t_us) + min(self._offsets)
+
+    def update(self, t_us: int, host_rx: float) -> float:
+        """Host time (s) of board stamp t_us received at host_rx (s)."""
+        tb = self.board_seconds(t_us)
+        self._offsets.append(host_rx - tb)
+        if len(self._offsets) > self.window:
+            del self._offsets[0]
+        out = tb + min(self._offsets)
+        if self._last_out is not None and tb > self._last_out[0]:
+            out = max(out, self._last_out[1] + 1e-6)
+        self._last_out = (tb, out)
+        return out

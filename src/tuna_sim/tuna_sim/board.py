@@ -1,0 +1,304 @@
+"""Emulator of the tuna H-bridge board (ROS-free): protocol, watchdog, limits, physics.
+
+The board owns time: its clock is the simulator's time (``FishSimulator.t``), advanced in
+ticks of the integration step by :meth:`Board.advance_to`. Bytes from the host go in with
+:meth:`Board.receive` (applied from the next tick), bytes to the host come out of
+:meth:`Board.take_output`. Nothing here reads a clock or touches a file: the process entry
+(``emulator.py``) paces it against wall time and moves the bytes.
+
+Board behaviour (protocol v1, docs/protocol.md):
+- coil command: per-joint voltage (saturated to ``max_voltage``, flag VOLTAGE_LIMITED),
+  enable, drive mode; applied from the next tick;
+- watchdog: no coil command for ``watchdog_s`` (default 0.1 s) -> every coil off, flag
+  WATCHDOG, one ERROR frame; the next command re-arms it;
+- overcurrent: |i| > ``max_current`` -> that bridge off for the tick, flag OVERCURRENT;
+- telemetry at ``telemetry_hz`` (default 100 Hz), stamped with the board clock (uint32 us);
+  GROUND_TRUTH after each telemetry when the host asked for it (emulator extension);
+- heartbeat at 10 Hz; CONFIG answered by CONFIG_ACK (or ERROR config_rejected);
+- corrupt frames are counted; an ERROR frame per error kind at most every 0.1 s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Callable, List, Optional, Tuple
+
+import numpy as np
+from tuna_joint_control import protocol as p
+
+from .simulator import FishSimulator
+
+GRAVITY = 9.80665  # m/s^2
+HEARTBEAT_PERIOD_S = 0.1
+ERROR_HOLDOFF_S = 0.1
+_DEG = math.pi / 180.0
+
+
+@dataclass
+class WatchdogTrip:
+    """One watchdog trip: board time of the last coil command and of the cut-off (s)."""
+
+    last_command_t: float
+    trip_t: float
+
+
+@dataclass
+class BoardCounters:
+    commands: int = 0
+    voltage_limited: int = 0
+    overcurrent_ticks: int = 0
+    configs: int = 0
+    configs_rejected: int = 0
+    telemetry_sent: int = 0
+    trips: List[WatchdogTrip] = field(default_factory=list)
+
+
+class Board:
+    """The board around a FishSimulator (em joints)."""
+
+    def __init__(self, sim: FishSimulator, bus_voltage: float, ground_truth: bool = True,
+                 config: Optional[p.Config] = None,
+                 on_telemetry: Optional[Callable[[p.Telemetry], None]] = None) -> None:
+        if sim.joint_mode != 'em':
+            raise ValueError('the board drives coils: the simulator needs em joints')
+        if sim.n != p.N_JOINTS:
+            raise ValueError(f'the board has {p.N_JOINTS} bridges, the simulator {sim.n}')
+        self.sim = sim
+        self.bus_voltage = float(bus_voltage)
+        self.has_ground_truth = ground_truth
+        self.config = config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE))
+        self.configured = False
+        self.on_telemetry = on_telemetry
+        self.parser = p.FrameParser()
+        self.seq = p.Sequencer()
+        self.counters = BoardCounters()
+        self._out = bytearray()
+        self._volts = np.zeros(p.N_JOINTS)       # commanded (after saturation), V
+        self._enable = np.zeros(p.N_JOINTS, dtype=bool)
+        self._mode = 0
+        self.applied = np.zeros(p.N_JOINTS)       # bridge voltages of the last tick, V
+        self._last_cmd_t: Optional[float] = None
+        self._last_cmd_seq = 0
+        self._tripped = False
+        self._status_sticky = 0
+        self._next_telemetry_k = 0
+        self._next_heartbeat_t = 0.0
+        self._error_t: dict = {}
+        self._rx_errors_seen = 0
+
+    # ------------------------------------------------------------------ host side
+    @property
+    def t(self) -> float:
+        """Board time (s)."""
+        return self.sim.t
+
+    def t_us(self) -> int:
+        return int(round(self.sim.t * 1e6)) & 0xFFFFFFFF
+
+    def receive(self, data: bytes) -> None:
+        """Bytes from the host, handled at the current board time."""
+        for f in self.parser.feed(data):
+            self._handle(f)
+        s = self.parser.stats
+        errors = s.bad_crc + s.bad_length + s.bad_version + s.unknown_id
+        if errors > self._rx_errors_seen:
+            self._rx_errors_seen = errors
+            self._status_sticky |= p.STATUS_RX_ERRORS
+            code = p.ERR_BAD_CRC if s.bad_crc else p.ERR_BAD_LENGTH
+            self._error(code, 0, errors)
+
+    def take_output(self) -> bytes:
+        """Bytes for the host produced since the last call."""
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    def _send(self, msg: p.Message, msg_id: Optional[int] = None) -> None:
+        self._out += self.seq.frame(msg, msg_id)
+
+    def _error(self, code: int, seq: int, count: int) -> None:
+        last = self._error_t.get(code)
+        if last is not None and self.t - last < ERROR_HOLDOFF_S:
+            return
+        self._error_t[code] = self.t
+        self._send(p.ErrorReport(code, seq, min(count, 0xFFFF)))
+
+    def _handle(self, f: p.Frame) -> None:
+        msg = f.message()
+        if isinstance(msg, p.CoilCommand):
+            self._apply_command(msg, f.seq)
+        elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG:
+            problems = msg.problems()
+            if problems:
+                self.counters.configs_rejected += 1
+                self._error(p.ERR_CONFIG_REJECTED, f.seq, self.counters.configs_rejected)
+                return
+            if not self.has_ground_truth:
+                msg.ground_truth = False
+            self.config = msg
+            self.configured = True
+            # Restart the telemetry grid at the new rate from the next grid point.
+            self._next_telemetry_k = int(math.floor(
+                (self.t + 0.5 * self.sim.dt) * msg.telemetry_hz)) + 1
+            self.counters.configs += 1
+            self._send(msg, p.MSG_CONFIG_ACK)
+        # Heartbeats from the host prove the link only; they do not feed the watchdog.
+
+    def _apply_command(self, cmd: p.CoilCommand, seq: int) -> None:
+        self.counters.commands += 1
+        lim = min(self.config.max_voltage, self.bus_voltage)
+        v = np.asarray(cmd.volts, dtype=float)
+        if np.any(np.abs(v) > lim):
+            self.counters.voltage_limited += 1
+            self._status_sticky |= p.STATUS_VOLTAGE_LIMITED
+            v = np.clip(v, -lim, lim)
+        self._volts = v
+        self._enable = np.array(cmd.enable, dtype=bool)
+        self._mode = cmd.drive_mode
+        self._last_cmd_t = self.t
+        self._last_cmd_seq = seq
+        self._tripped = False
+
+    # ------------------------------------------------------------------ time
+    def advance_to(self, t: float) -> int:
+        """Run ticks until board time reaches ``t`` (s); returns the number of ticks."""
+        n = 0
+        dt = self.sim.dt
+        if self._next_telemetry_k == 0:
+            self._emit()  # the sample of board time 0
+        while self.sim.t + 0.5 * dt <= t:
+            self.tick()
+            n += 1
+        return n
+
+    def tick(self) -> None:
+        """One integration step: watchdog, limits, physics, then what is due to send."""
+        dt = self.sim.dt
+        self._watchdog()
+        volts = np.where(self._enable, self._volts, 0.0)
+        cur = self.sim.currents()
+        over = np.abs(cur) > self.config.max_current
+        if np.any(over):
+            self.counters.overcurrent_ticks += 1
+            self._status_sticky |= p.STATUS_OVERCURRENT
+            volts = np.where(over, 0.0, volts)
+            self._error(p.ERR_OVERCURRENT, 0, self.counters.overcurrent_ticks)
+        self.applied = volts
+        self.sim.step(dt, voltages=volts, drive_mode=p_mode_name(self._mode))
+        self._emit()
+
+    def _watchdog(self) -> None:
+        if self._tripped or self._last_cmd_t is None or not self._enable.any():
+            return
+        timeout = self.config.watchdog_ms * 1e-3
+        if self.t - self._last_cmd_t >= timeout - 1e-9:
+            self._tripped = True
+            self._enable[:] = False
+            self._volts[:] = 0.0
+            self.counters.trips.append(WatchdogTrip(self._last_cmd_t, self.t))
+            self._send(p.ErrorReport(p.ERR_WATCHDOG, self._last_cmd_seq,
+                                     min(len(self.counters.trips), 0xFFFF)))
+
+    def coils_enabled(self) -> bool:
+        return bool(self._enable.any()) and not self._tripped
+
+    def _emit(self) -> None:
+        # Telemetry on a grid of the telemetry period from board time 0 (no drift): the
+        # first tick at or after each grid point.
+        period = 1.0 / self.config.telemetry_hz
+        k = int(math.floor((self.t + 0.5 * self.sim.dt) / period))
+        if k >= self._next_telemetry_k:
+            self._next_telemetry_k = k + 1
+            self._send_telemetry()
+        if self.t + 1e-9 >= self._next_heartbeat_t:
+            self._next_heartbeat_t = self.t + HEARTBEAT_PERIOD_S
+            state = 2 if self._tripped else (1 if self.coils_enabled() else 0)
+            self._send(p.Heartbeat(self.t_us(), state))
+
+    def status_flags(self) -> int:
+        s = self._status_sticky
+        if self.coils_enabled():
+            s |= p.STATUS_COILS_ENABLED
+        if self._tripped:
+            s |= p.STATUS_WATCHDOG
+        if self.configured:
+            s |= p.STATUS_CONFIGURED
+        return s
+
+    def _send_telemetry(self) -> None:
+        tel, truth = self.sample()
+        self._status_sticky = 0  # sticky flags cover one telemetry period
+        self._send(tel)
+        self.counters.telemetry_sent += 1
+        if self.on_telemetry is not None:
+            self.on_telemetry(tel)
+        if truth is not None:
+            self._send(truth)
+
+    def sample(self) -> Tuple[p.Telemetry, Optional[p.GroundTruth]]:
+        """Raw telemetry (and ground truth if asked for) at the current state."""
+        r = self.sim.read_sensors()
+        res = 2.0 * math.pi / p.HALL_COUNTS
+        hall = tuple(int(round(a / res) + p.HALL_ZERO) % p.HALL_COUNTS for a in r.joint_angles)
+        gz = _sat16(r.gyro_z / _DEG / p.GYRO_LSB_DPS)
+        ax = _sat16(r.accel[0] / GRAVITY / p.ACCEL_LSB_G)
+        ay = _sat16(r.accel[1] / GRAVITY / p.ACCEL_LSB_G)
+        az = _sat16(1.0 / p.ACCEL_LSB_G)
+        cur = tuple(_sat16(i / p.CURRENT_LSB) for i in self.sim.currents())
+        t_us = self.t_us()
+        tel = p.Telemetry(t_us, hall, (0, 0, gz), (ax, ay, az), cur,
+                          int(round(self.bus_voltage / p.BUS_LSB)) & 0xFFFF,
+                          self.status_flags(), self._last_cmd_seq)
+        truth = None
+        if self.config.ground_truth and self.has_ground_truth:
+            truth = p.GroundTruth(t_us, tuple(float(v) for v in r.odom_pose),
+                                  tuple(float(v) for v in r.odom_twist))
+        return tel, truth
+
+
+def p_mode_name(code: int) -> str:
+    return 'burst' if code == 1 else 'cruise'
+
+
+def _sat16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+class LinkFaults:
+    """Fault injection on the byte stream (both directions), from one numpy Generator.
+
+    corrupt_rate: probability per byte of one flipped bit; drop_rate: probability per chunk
+    (one write of the board, i.e. about one tick's frames) of losing it entirely.
+    """
+
+    def __init__(self, corrupt_rate: float = 0.0, drop_rate: float = 0.0,
+                 seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.set(corrupt_rate, drop_rate)
+        self.corrupted = 0
+        self.dropped = 0
+
+    def set(self, corrupt_rate: float, drop_rate: float) -> None:
+        for name, v in (('corrupt rate', corrupt_rate), ('drop rate', drop_rate)):
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f'{name} must be in [0, 1], got {v}')
+        self.corrupt_rate = corrupt_rate
+        self.drop_rate = drop_rate
+
+    def apply(self, data: bytes) -> bytes:
+        if not data:
+            return data
+        if self.drop_rate and self.rng.random() < self.drop_rate:
+            self.dropped += 1
+            return b''
+        if not self.corrupt_rate:
+            return data
+        hit = np.flatnonzero(self.rng.random(len(data)) < self.corrupt_rate)
+        if hit.size == 0:
+            return data
+        buf = bytearray(data)
+        for i, bit in zip(hit, self.rng.integers(0, 8, hit.size)):
+            buf[i] ^= 1 << int(bit)
+        self.corrupted += int(hit.size)
+        return bytes(buf)

@@ -1,0 +1,363 @@
+"""`emulator`: the tuna H-bridge board emulated on the device side of a serial link.
+
+    emulator --link PATH [--fault-rate R] [--drop-rate R] [--control SOCK] ...
+    emulator --port /dev/ttyUSB1 ...       # a real serial port (e.g. a null-modem pair)
+
+With --link it opens a pseudo-terminal, puts it in raw mode and makes PATH a symlink to the
+terminal's device (/dev/pts/N): the bridge opens PATH like a USB serial adapter. The board
+core (tuna_sim.board.Board) runs the simulator in real time: board time follows the wall
+clock in ticks of the integration step; bytes are read between ticks, so a command is applied
+at most one tick (1 ms) after it arrives.
+
+Fault injection, on the control socket (a UNIX stream socket, default PATH.ctl; one line in,
+one JSON line out; `tuna_sim.emulator.control(sock, 'status')` is a client):
+
+    status              board time, coils, watchdog trips, counters, faults
+    corrupt R           flip one bit in each byte with probability R (both directions)
+    drop R              drop each written chunk (one tick's frames) with probability R
+    stall S             the firmware freezes for S s: no byte read or written; the
+                        independent watchdog still cuts the coils
+    unplug S            the device disappears for S s: the pty is closed, PATH removed, then a
+                        new pty is made and PATH points to it
+    quit                exit
+
+--telemetry-log FILE writes every telemetry frame as sent (before any corruption) as CSV, so a
+test can check that nothing else was published. SIGINT/SIGTERM exit cleanly (PATH and the
+socket are removed).
+"""
+
+import argparse
+import dataclasses
+import errno
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import time
+import tty
+from typing import Dict, Optional
+
+from tuna_joint_control import protocol as p
+
+from .board import Board, LinkFaults
+from .params import FishParams
+from .simulator import FishSimulator
+
+MAX_LAG_S = 1.0   # behind wall time by more than this: resynchronise (counted)
+
+
+def control(sock_path: str, command: str, timeout: float = 5.0) -> Dict:
+    """Send one command to a running emulator's control socket; its JSON answer."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(timeout)
+        s.connect(sock_path)
+        s.sendall(command.encode() + b'\n')
+        data = b''
+        while not data.endswith(b'\n'):
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    return json.loads(data.decode())
+
+
+class Link:
+    """The device side: a pty behind a symlink, or a real serial port."""
+
+    def __init__(self, link: Optional[str], port: Optional[str], baud: int) -> None:
+        self.link = link
+        self.port = port
+        self.baud = baud
+        self.fd: Optional[int] = None
+        self._slave: Optional[int] = None
+        self._serial = None
+        self.device = ''
+
+    def open(self) -> None:
+        if self.port:
+            import serial
+            self._serial = serial.Serial(self.port, self.baud, timeout=0)
+            self.fd = self._serial.fileno()
+            self.device = self.port
+            return
+        master, slave = os.openpty()
+        tty.setraw(slave)   # binary frames: no echo, no line editing, no CR/LF mapping
+        tty.setraw(master)
+        os.set_blocking(master, False)
+        self.fd, self._slave = master, slave
+        self.device = os.ttyname(slave)
+        tmp = f'{self.link}.tmp{os.getpid()}'
+        os.symlink(self.device, tmp)
+        os.replace(tmp, self.link)   # atomic: PATH never points at nothing while it exists
+
+    def close(self) -> None:
+        if self.link and os.path.islink(self.link):
+            os.unlink(self.link)
+        if self._serial is not None:
+            self._serial.close()
+            self._serial = None
+        else:
+            for fd in (self.fd, self._slave):
+                if fd is not None:
+                    os.close(fd)
+        self.fd = self._slave = None
+
+    def read(self) -> bytes:
+        if self.fd is None:
+            return b''
+        try:
+            return os.read(self.fd, 65536)
+        except BlockingIOError:
+            return b''
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                return b''
+            raise
+
+    def write(self, data: bytes) -> int:
+        """Bytes written; what does not fit (nobody reading) is lost, as on a UART."""
+        if self.fd is None or not data:
+            return 0
+        try:
+            return os.write(self.fd, data)
+        except (BlockingIOError, OSError):
+            return 0
+
+
+class Emulator:
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        base = FishParams()
+        params = dataclasses.replace(
+            base, joint=dataclasses.replace(base.joint, v_bus=float(args.bus_voltage)))
+        # A throw-away step first: a compiled simulator kernel is built on its first call,
+        # which must not stall the board's real-time clock.
+        FishSimulator(params, joints='em', env=args.env, seed=args.seed, dt=args.dt).step(
+            args.dt, voltages=[0.0] * p.N_JOINTS)
+        sim = FishSimulator(params, joints='em', env=args.env, seed=args.seed, dt=args.dt)
+        self.log = open(args.telemetry_log, 'w', encoding='utf-8') if args.telemetry_log \
+            else None
+        if self.log:
+            self.log.write('t_us,hall1,hall2,hall3,gyro_x,gyro_y,gyro_z,accel_x,accel_y,'
+                           'accel_z,status\n')
+        self.board = Board(sim, args.bus_voltage, ground_truth=not args.no_ground_truth,
+                           on_telemetry=self._log_telemetry)
+        self.faults = LinkFaults(args.fault_rate, args.drop_rate, seed=args.seed + 1)
+        self.link = Link(args.link, args.port, args.baud)
+        self.ctl_path = args.control or (f'{args.link}.ctl' if args.link else None)
+        self.ctl: Optional[socket.socket] = None
+        self.stall_until = 0.0
+        self.unplug_until: Optional[float] = None
+        self.running = True
+        self.lag_resets = 0
+        self.max_lag = 0.0
+        self.unplugs = 0
+        self.stalls = 0
+        self.wall0 = 0.0
+
+    def _log_telemetry(self, t: p.Telemetry) -> None:
+        if self.log:
+            self.log.write(','.join(str(v) for v in (t.t_us, *t.hall, *t.gyro, *t.accel,
+                                                     t.status)) + '\n')
+
+    # ------------------------------------------------------------------ control socket
+    def _open_control(self) -> None:
+        if not self.ctl_path:
+            return
+        if os.path.exists(self.ctl_path):
+            os.unlink(self.ctl_path)
+        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.ctl.bind(self.ctl_path)
+        self.ctl.listen(4)
+        self.ctl.setblocking(False)
+
+    def _serve_control(self, now: float) -> None:
+        try:
+            conn, _ = self.ctl.accept()
+        except BlockingIOError:
+            return
+        with conn:
+            conn.settimeout(2.0)
+            try:
+                line = b''
+                while not line.endswith(b'\n'):
+                    chunk = conn.recv(4096)
+                    if not chunk:
+                        break
+                    line += chunk
+                reply = self._command(line.decode(errors='replace').split(), now)
+            except (OSError, ValueError) as exc:
+                reply = {'ok': False, 'error': str(exc)}
+            try:
+                conn.sendall(json.dumps(reply).encode() + b'\n')
+            except OSError:
+                pass
+
+    def _command(self, words, now: float) -> Dict:
+        if not words:
+            return {'ok': False, 'error': 'empty command'}
+        cmd, rest = words[0], words[1:]
+
+        def number() -> float:
+            if len(rest) != 1:
+                raise ValueError(f'{cmd} takes one number')
+            return float(rest[0])
+
+        if cmd == 'status':
+            return dict(ok=True, **self.status())
+        if cmd == 'corrupt':
+            self.faults.set(number(), self.faults.drop_rate)
+        elif cmd == 'drop':
+            self.faults.set(self.faults.corrupt_rate, number())
+        elif cmd == 'stall':
+            s = number()
+            if not 0 <= s <= 60:
+                raise ValueError('stall seconds must be in [0, 60]')
+            self.stall_until = now + s
+            self.stalls += 1
+        elif cmd == 'unplug':
+            s = number()
+            if not 0 <= s <= 60:
+                raise ValueError('unplug seconds must be in [0, 60]')
+            self.link.close()
+            self.unplug_until = now + s
+            self.unplugs += 1
+        elif cmd == 'quit':
+            self.running = False
+        else:
+            return {'ok': False, 'error': f'unknown command {cmd!r}'}
+        return {'ok': True}
+
+    def status(self) -> Dict:
+        b = self.board
+        return {
+            't': b.t, 'coils_enabled': b.coils_enabled(), 'connected': self.link.fd is not None,
+            'device': self.link.device,
+            'trips': [[tr.last_command_t, tr.trip_t] for tr in b.counters.trips],
+            'commands': b.counters.commands, 'telemetry_sent': b.counters.telemetry_sent,
+            'voltage_limited': b.counters.voltage_limited, 'configs': b.counters.configs,
+            'rx': b.parser.stats.as_dict(), 'applied_voltages': [float(v) for v in b.applied],
+            'corrupt_rate': self.faults.corrupt_rate, 'drop_rate': self.faults.drop_rate,
+            'bytes_corrupted': self.faults.corrupted, 'chunks_dropped': self.faults.dropped,
+            'unplugs': self.unplugs, 'stalls': self.stalls, 'max_lag_s': self.max_lag,
+            'lag_resets': self.lag_resets,
+        }
+
+    # ------------------------------------------------------------------ main loop
+    def _pump_in(self, now: float) -> None:
+        data = self.link.read()
+        if data and now >= self.stall_until:
+            self.board.receive(self.faults.apply(data))
+
+    def _pump_out(self, now: float) -> None:
+        out = self.board.take_output()
+        if out and now >= self.stall_until:
+            self.link.write(self.faults.apply(out))
+
+    def run(self) -> int:
+        self.link.open()
+        self._open_control()
+        print(f'emulator: board on {self.link.device}'
+              + (f' (link {self.link.link})' if self.link.link else '')
+              + (f', control {self.ctl_path}' if self.ctl_path else ''), flush=True)
+        dt = self.board.sim.dt
+        self.wall0 = time.monotonic()
+        try:
+            while self.running:
+                now = time.monotonic()
+                if self.unplug_until is not None and now >= self.unplug_until:
+                    self.unplug_until = None
+                    self.link.open()
+                    print(f'emulator: replugged on {self.link.device}', flush=True)
+                self._pump_in(now)
+                target = now - self.wall0
+                lag = target - self.board.t
+                self.max_lag = max(self.max_lag, lag)
+                if lag > MAX_LAG_S:
+                    self.lag_resets += 1
+                    self.wall0 += lag   # give up the lost time rather than race to catch up
+                    target = now - self.wall0
+                while self.board.t + 0.5 * dt <= target:
+                    self.board.tick()
+                    t_now = time.monotonic()
+                    self._pump_out(t_now)
+                    self._pump_in(t_now)
+                now = time.monotonic()
+                wait = max(0.0, self.wall0 + self.board.t + dt - now)
+                fds = [f for f in (self.link.fd, self.ctl.fileno() if self.ctl else None)
+                       if f is not None]
+                ready, _, _ = select.select(fds, [], [], wait)
+                if self.ctl is not None and self.ctl.fileno() in ready:
+                    self._serve_control(time.monotonic())
+        finally:
+            self.close()
+        return 0
+
+    def close(self) -> None:
+        self.link.close()
+        if self.ctl is not None:
+            self.ctl.close()
+            if self.ctl_path and os.path.exists(self.ctl_path):
+                os.unlink(self.ctl_path)
+            self.ctl = None
+        if self.log:
+            self.log.close()
+            self.log = None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='emulator', description=__doc__.split('\n\n')[0])
+    where = ap.add_mutually_exclusive_group(required=True)
+    where.add_argument('--link', help='make PATH a symlink to the pty of the emulated board')
+    where.add_argument('--port', help='serve a real serial port instead of a pty')
+    ap.add_argument('--baud', type=int, default=p.DEFAULT_BAUD, help='baud rate of --port')
+    ap.add_argument('--control', help='control socket (default LINK.ctl)')
+    ap.add_argument('--fault-rate', type=float, default=0.0,
+                    help='probability per byte of a flipped bit, both directions')
+    ap.add_argument('--drop-rate', type=float, default=0.0,
+                    help='probability of dropping each written chunk')
+    ap.add_argument('--seed', type=int, default=0, help='sensor noise and fault seed')
+    ap.add_argument('--env', choices=('water', 'air-pivot'), default='water')
+    ap.add_argument('--bus-voltage', type=float, default=13.5, help='H-bridge supply, V')
+    ap.add_argument('--dt', type=float, default=0.001, help='integration step = tick, s')
+    ap.add_argument('--no-ground-truth', action='store_true',
+                    help='send no GROUND_TRUTH frames (like the real fish)')
+    ap.add_argument('--telemetry-log', help='CSV of every telemetry frame as sent')
+    return ap
+
+
+def validate(a: argparse.Namespace) -> list:
+    problems = []
+    for name in ('fault_rate', 'drop_rate'):
+        v = getattr(a, name)
+        if not 0.0 <= v <= 1.0:
+            problems.append(f'--{name.replace("_", "-")} must be in [0, 1] (got {v})')
+    if not 0.0 < a.bus_voltage <= p.MAX_VOLTAGE_WIRE:
+        problems.append(f'--bus-voltage must be in (0, {p.MAX_VOLTAGE_WIRE}] V')
+    if not 1e-5 <= a.dt <= 0.01:
+        problems.append('--dt must be in [1e-5, 0.01] s')
+    if a.link and not os.path.isdir(os.path.dirname(os.path.abspath(a.link))):
+        problems.append(f'--link: folder of {a.link} does not exist')
+    return problems
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    problems = validate(args)
+    if problems:
+        print('error: ' + '; '.join(problems), file=sys.stderr)
+        return 2
+    emu = Emulator(args)
+
+    def stop(signum, frame):
+        emu.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    return emu.run()
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

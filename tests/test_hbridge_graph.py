@@ -1,0 +1,171 @@
+"""The whole graph with --backend hbridge against the board emulator through a pty.
+
+Same swimming as with --backend sim (joint amplitudes and speed within 5 %), and link faults:
+1 % corrupted bytes plus an unplug/replug during the run.
+"""
+
+import csv
+import glob
+import math
+import os
+import subprocess
+import threading
+import time
+
+from conftest import next_domain, TUNA, tuna
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from tuna_sim.emulator import control
+
+DURATION = 6.0
+FREQ = 3.0
+RES = 2.0 * math.pi / 4096
+
+
+def load(run_dir):
+    """joint_states (t, q1..q3), odom (t, x, y), topics seen, last hbridge diagnostics."""
+    js, od, topics, diag = [], [], set(), {}
+    path = glob.glob(os.path.join(run_dir, '*.mcap'))[0]
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, ch, _, m in reader.iter_decoded_messages():
+            topics.add(ch.topic)
+            if ch.topic == '/tuna/joint_states':
+                js.append([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, *m.position])
+            elif ch.topic == '/tuna/odom':
+                od.append([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                           m.pose.pose.position.x, m.pose.pose.position.y])
+            elif ch.topic == '/diagnostics':
+                for st in m.status:
+                    if st.name == '/tuna/hbridge':
+                        diag = {kv.key: kv.value for kv in st.values}
+    return np.array(js), np.array(od), topics, diag
+
+
+def swim(js, od, window=2.0):
+    """Amplitudes (rad, least-squares fit at the gait frequency) and mean speed (m/s) over
+    the last ``window`` s."""
+    t = js[:, 0]
+    m = t >= t[-1] - window
+    w = 2.0 * math.pi * FREQ
+    basis = np.column_stack([np.ones(m.sum()), np.cos(w * t[m]), np.sin(w * t[m])])
+    amps = []
+    for j in range(3):
+        c = np.linalg.lstsq(basis, js[m, 1 + j], rcond=None)[0]
+        amps.append(float(math.hypot(c[1], c[2])))
+    to = od[:, 0]
+    mo = to >= to[-1] - window
+    x, y = od[mo, 1], od[mo, 2]
+    speed = math.hypot(x[-1] - x[0], y[-1] - y[0]) / (to[mo][-1] - to[mo][0])
+    return np.array(amps), speed
+
+
+class Emulator:
+    def __init__(self, folder, *args):
+        self.link = os.path.join(folder, 'tty-fish')
+        self.ctl = self.link + '.ctl'
+        self.log = os.path.join(folder, 'telemetry.csv')
+        self.proc = subprocess.Popen([TUNA, 'emulator', '--link', self.link, '--telemetry-log',
+                                      self.log, *map(str, args)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+        end = time.monotonic() + 60
+        while not os.path.exists(self.ctl):
+            assert self.proc.poll() is None, 'the emulator died'
+            assert time.monotonic() < end, 'the emulator did not come up'
+            time.sleep(0.05)
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
+def run_hbridge(runs_dir, name, emu, during=None):
+    args = ('run', '--backend', 'hbridge', '--port', emu.link, '--duration', DURATION,
+            '--name', name, '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status')
+    th = threading.Thread(target=during) if during else None
+    if th:
+        th.start()
+    try:
+        p = tuna(*args, timeout=120)
+    finally:
+        if th:
+            th.join()
+    return p, os.path.join(runs_dir, name)
+
+
+@pytest.fixture(scope='module')
+def sim_and_hbridge(runs_dir, tmp_path_factory):
+    tuna('run', '--duration', DURATION, '--name', 'cmp-sim', '--runs-dir', runs_dir,
+         '--domain-id', next_domain(), '--no-status', timeout=120)
+    emu = Emulator(str(tmp_path_factory.mktemp('emu')))
+    try:
+        p, hb_dir = run_hbridge(runs_dir, 'cmp-hbridge', emu)
+        status = control(emu.ctl, 'status')
+    finally:
+        emu.stop()
+    return os.path.join(runs_dir, 'cmp-sim'), hb_dir, status
+
+
+def test_hbridge_swims_like_the_simulator(sim_and_hbridge):
+    sim_dir, hb_dir, status = sim_and_hbridge
+    js_s, od_s, topics_s, _ = load(sim_dir)
+    js_h, od_h, topics_h, diag = load(hb_dir)
+    # The same topics but /clock, which the board replaces (wall time, board stamps).
+    assert '/clock' in topics_s and '/clock' not in topics_h
+    assert topics_s - {'/clock'} <= topics_h
+    a_s, v_s = swim(js_s, od_s)
+    a_h, v_h = swim(js_h, od_h)
+    print(f'\namplitudes sim {np.round(a_s, 4)} hbridge {np.round(a_h, 4)} '
+          f'ratio {np.round(a_h / a_s, 3)}; speed sim {v_s:.4f} hbridge {v_h:.4f} m/s '
+          f'ratio {v_h / v_s:.3f}; emulator max lag {status["max_lag_s"]:.3f} s')
+    assert np.all(np.abs(a_h / a_s - 1.0) < 0.05), (a_s, a_h)
+    assert abs(v_h / v_s - 1.0) < 0.05, (v_s, v_h)
+    # A clean link: nothing dropped, nothing lost.
+    assert int(diag['bad_crc']) == 0 and int(diag['lost_frames']) == 0
+    assert int(diag['reconnects']) == 0
+    dt = np.diff(js_h[:, 0])
+    assert np.all(dt > 0), 'board stamps must increase'
+
+
+def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_dir, tmp_path):
+    emu = Emulator(str(tmp_path), '--fault-rate', 0.01)
+    events = {}
+
+    def unplug_later():
+        end = time.monotonic() + 60
+        while time.monotonic() < end:   # wait until the graph drives the coils
+            if control(emu.ctl, 'status')['coils_enabled']:
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)
+        events['unplugged_at'] = control(emu.ctl, 'status')['t']
+        control(emu.ctl, 'unplug 0.5')
+
+    try:
+        p, run_dir = run_hbridge(runs_dir, 'faults', emu, during=unplug_later)
+        status = control(emu.ctl, 'status')
+    finally:
+        emu.stop()
+    js, od, topics, diag = load(run_dir)
+    print(f'\nfaults: {status["bytes_corrupted"]} bytes corrupted; bridge counted '
+          f'bad_crc {diag["bad_crc"]}, bad_length {diag["bad_length"]}, '
+          f'bad_version {diag["bad_version"]}, seq_gaps {diag["seq_gaps"]}, '
+          f'lost {diag["lost_frames"]}, reconnects {diag["reconnects"]}; published '
+          f'{len(js)} of {status["telemetry_sent"]} telemetry frames')
+    assert status['bytes_corrupted'] > 100 and status['unplugs'] == 1
+    assert int(diag['bad_crc']) + int(diag['bad_length']) + int(diag['bad_version']) > 50
+    assert int(diag['seq_gaps']) > 0 and int(diag['reconnects']) >= 1
+    # No corrupt frame published: every joint state is one the board sent, bit for bit.
+    with open(emu.log) as f:
+        sent = {(int(r['hall1']), int(r['hall2']), int(r['hall3'])) for r in csv.DictReader(f)}
+    counts = {tuple(int(round(q / RES)) + 2048 for q in row[1:]) for row in js}
+    assert counts <= sent, counts - sent
+    # Still swimming after the replug: the last 2 s against the clean simulator run.
+    sim_dir = sim_and_hbridge[0]
+    a_s, v_s = swim(*load(sim_dir)[:2])
+    a_f, v_f = swim(js, od)
+    print(f'after replug, with 1 % corruption: amplitudes {np.round(a_f, 4)} '
+          f'(sim {np.round(a_s, 4)}), speed {v_f:.4f} (sim {v_s:.4f}) m/s')
+    assert np.all(a_f > 0.8 * a_s) and v_f > 0.5 * v_s
