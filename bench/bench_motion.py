@@ -23,7 +23,7 @@ import numpy as np
 
 from tuna_cpg.cpg import Cpg, CpgConfig, GaitCommand
 from tuna_joint_control.controller import JointControllerConfig, JointControllerCore
-from tuna_sim.params import DisturbanceParams, FishParams
+from tuna_sim.params import COMMAND_DELAY_S, DisturbanceParams, FishParams
 from tuna_sim.simulator import FishSimulator
 
 CONTROL_RATE = 100.0
@@ -102,7 +102,7 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
         rec['offset'][k] = [r.offset for r in refs]
         rec['frequency'][k] = [r.frequency_hz for r in refs]
         rec['voltage'][k] = volts
-        sim.step(h, volts, refs[0].drive_mode)
+        sim.step_command(h, volts, refs[0].drive_mode, COMMAND_DELAY_S)
         refs = cpg.step(h)
     return Trace(t_arr, rec['angle'], rec['hall'], rec['phase'], rec['amplitude'],
                  rec['offset'], rec['frequency'], rec['voltage'], corr,

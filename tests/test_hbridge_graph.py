@@ -44,11 +44,19 @@ def load(run_dir):
     return np.array(js), np.array(od), topics, diag
 
 
-def swim(js, od, window=2.0):
+def swim(js, od, window=2.0, after=DURATION - 2.5):
     """Amplitudes (rad, least-squares fit at the gait frequency) and mean speed (m/s) over
-    the last ``window`` s."""
+    ``window`` s starting ``after`` s after the joints start to move.
+
+    The fish still accelerates at the end of a short run, so both backends are compared at
+    the same time since the swim started, not at the end of their recordings (with the
+    board the graph runs on wall time and the CPG starts before the launcher's window).
+    """
     t = js[:, 0]
-    m = t >= t[-1] - window
+    moving = np.any(np.abs(js[:, 1:]) > 0.02, axis=1)
+    t0 = t[np.argmax(moving)] + after
+    m = (t >= t0) & (t < t0 + window)
+    assert t[-1] >= t0 + window - 0.05, 'the recording ends before the comparison window'
     w = 2.0 * math.pi * FREQ
     basis = np.column_stack([np.ones(m.sum()), np.cos(w * t[m]), np.sin(w * t[m])])
     amps = []
@@ -56,7 +64,7 @@ def swim(js, od, window=2.0):
         c = np.linalg.lstsq(basis, js[m, 1 + j], rcond=None)[0]
         amps.append(float(math.hypot(c[1], c[2])))
     to = od[:, 0]
-    mo = to >= to[-1] - window
+    mo = (to >= t0) & (to < t0 + window)
     x, y = od[mo, 1], od[mo, 2]
     speed = math.hypot(x[-1] - x[0], y[-1] - y[0]) / (to[mo][-1] - to[mo][0])
     return np.array(amps), speed

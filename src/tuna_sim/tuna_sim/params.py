@@ -19,6 +19,12 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Tuple, Union
 
+# Latency between the joint sample a coil command is computed from and the command taking
+# effect at the H-bridge (s). Measured on the hbridge path (bench/bench_bridge.py: command in
+# to frame out 1.6 ms median, plus the board's 1 ms tick); the lockstep simulator applies the
+# same delay so both backends close the loop alike.
+COMMAND_DELAY_S = 0.002
+
 
 @dataclass(frozen=True)
 class Segment:

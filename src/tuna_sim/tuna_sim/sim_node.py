@@ -31,7 +31,7 @@ from tuna_common.node_main import run
 from tuna_common.params import declare
 from tuna_msgs.msg import CoilCommand, JointReference
 
-from .params import FishParams
+from .params import COMMAND_DELAY_S, FishParams
 from .simulator import FishSimulator
 
 GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
@@ -67,10 +67,16 @@ class SimNode(Node):
         autostart = declare(self, 'autostart', True,
                             'start at once (else wait for the sim/start service)',
                             read_only=True)
+        self.delay = declare(self, 'command_delay', COMMAND_DELAY_S,
+                             'latency from the joint sample to the coil command taking effect',
+                             0.0, 0.1, unit='s', read_only=True)
         self.period_ns = int(round(1e9 / rate))
         steps = self.period_ns * 1e-9 / dt
         if abs(steps - round(steps)) > 1e-6:
             raise ValueError('dt must divide the control period 1/control_rate')
+        delay_steps = self.delay / dt
+        if abs(delay_steps - round(delay_steps)) > 1e-6 or self.delay > self.period_ns * 1e-9:
+            raise ValueError('command_delay must be a multiple of dt within one control period')
         base = FishParams()
         params = dataclasses.replace(
             base, joint=dataclasses.replace(base.joint, v_bus=float(self.bus_voltage)))
@@ -159,7 +165,7 @@ class SimNode(Node):
                               else m.voltage for m in inputs])
             modes = [m.drive_mode for m in inputs if m is not None]
             mode = names.drive_mode_name(max(modes)) if modes else 'cruise'
-            self.sim.step(h, voltages=volts, drive_mode=mode)
+            self.sim.step_command(h, volts, mode, self.delay)
         self.k += 1
         self._publish_state()
         if self.duration > 0 and self._t_ns() >= int(round(self.duration * 1e9)):

@@ -258,6 +258,21 @@ class FishSimulator:
         return dy
 
     # ------------------------------------------------------------------ integration
+    def step_command(self, period: float, voltages: Optional[Sequence[float]],
+                     drive_mode: str = 'cruise', delay: float = 0.0) -> None:
+        """One control period with a command computed from the state at its start (em mode).
+
+        The bridge keeps the previous command for ``delay`` s (transport and computation
+        latency of the command, a multiple of dt, 0 <= delay <= period), then applies
+        ``voltages`` for the rest of the period:
+            V(t) = V_prev for t0 <= t < t0 + delay,  V for t0 + delay <= t < t0 + period.
+        """
+        if not 0.0 <= delay <= period:
+            raise ValueError('delay must lie in [0, period]')
+        if delay > 0.0:
+            self.step(delay, self._volts, self.em.mode)
+        self.step(period - delay, voltages, drive_mode)
+
     def step(self, duration: float, voltages: Optional[Sequence[float]] = None,
              drive_mode: str = 'cruise', prescribed: PrescribedArg = None) -> None:
         """Advance the simulation by ``duration`` s (a whole number of ``dt`` steps, RK4).

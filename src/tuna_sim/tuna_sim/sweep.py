@@ -35,7 +35,7 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .joints import travelling_wave
-from .params import FishParams
+from .params import COMMAND_DELAY_S, FishParams
 from .simulator import FishSimulator
 
 G = 9.81
@@ -117,7 +117,7 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
                 out = ctrls[j].update(now, float(meas[j]), refs[j], now)
                 volts[j] = out.voltage
                 mode = out.drive_mode
-            sim.step(period, voltages=volts, drive_mode=mode)
+            sim.step_command(period, volts, mode, COMMAND_DELAY_S)
             refs = cpg.step(period)
             t[k] = sim.t
             obs[k] = sim.observe()
