@@ -86,6 +86,10 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
         'counts': {t: s.count for t, s in sorted(info.topics.items())},
         'rates_hz': {},
         'sim_duration_s': d.sim_end_s,
+        # With the board there is no /clock: the run's time is the span of its stamps.
+        'time_source': 'simulated' if d.sim_end_s > 0 else 'board clock',
+        'duration_s': d.sim_end_s if d.sim_end_s > 0 else (
+            float(d.joint_t[-1] - d.joint_t[0]) if d.joint_t.size > 1 else 0.0),
     }
     for t, s in info.topics.items():
         span = (s.last_ns - s.first_ns) / 1e9 if s.count > 1 else 0.0
@@ -123,7 +127,7 @@ def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
         lines.append(f'run folder        {run_dir}')
     lines.append(f'recording         {os.path.basename(s["recording"])}'
                  + ('' if s['closed'] else '  (NOT closed)'))
-    lines.append(f'simulated time    {s["sim_duration_s"]:.2f} s')
+    lines.append(f'duration          {s["duration_s"]:.2f} s ({s["time_source"]} time)')
     sp = s.get('mean_speed_mps', float('nan'))
     lines.append(f'mean speed        {sp:.4f} m/s over the second half'
                  + (f' ({sp / 0.45:.3f} body lengths/s)' if sp == sp else ''))
