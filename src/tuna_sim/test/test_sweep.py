@@ -47,18 +47,18 @@ def test_fig17_speed_and_rise_time() -> None:
     cfg = sweep.SweepConfig(duration=10.0)
     run = sweep.simulate(3.0, 0.3, cfg)
     fig = sweep.cell_figures(3.0, 0.3, run)
+    # Steady speed 5-10 s; rise = first time the one-period (1/3 s) moving-window speed
+    # reaches 90 % of it. Paper: 0.16 m/s after about 2 s (calibrated: scripts/calibrate_sim.py).
+    mean, rise = sweep.speed_rise(3.0, run, 0.9)
     t, x = run['t'], run['obs'][:, 0]
-    # One-period (1/3 s) moving-window speed; rise = first time it reaches 90 % of 5-10 s mean.
-    w = int(round(100 / 3.0))
-    v = (x[w:] - x[:-w]) / (t[w:] - t[:-w])
-    tv = t[w:] - 0.5 * (t[w] - t[0])
-    mean = float((x[-1] - x[499]) / (t[-1] - t[499]))
-    rise = float(tv[np.argmax(v >= 0.9 * mean)])
-    print('\nFig.17 ideal: mean speed 5-10 s %.4f m/s, 90 %% rise at %.2f s (paper ~2 s), '
-          'Strouhal %.2f' % (mean, rise, fig['strouhal']))
+    last = float((x[-1] - x[-101]) / (t[-1] - t[-101]))
+    print('\nFig.17 ideal: mean speed 5-10 s %.4f m/s, 9-10 s %.4f m/s, 90 %% rise at %.2f s '
+          '(paper ~2 s), Strouhal %.2f' % (mean, last, rise, fig['strouhal']))
     assert abs(mean - 0.16) <= 0.02
     assert abs(fig['speed_mps'] - mean) < 0.01
-    assert rise < 10.0
+    # Steady: the last second is within 2 % of the 5-10 s mean.
+    assert abs(last - mean) < 0.02 * mean
+    assert 1.0 < rise < 3.0
 
 
 def test_em_cell_runs_cpg_and_controllers_and_reports_power() -> None:

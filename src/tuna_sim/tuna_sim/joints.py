@@ -83,7 +83,7 @@ class EMJoints:
     def clamp_voltage(self, volts: np.ndarray) -> np.ndarray:
         """H-bridge output |V| <= v_bus (V)."""
         vb = self.p.v_bus
-        return np.clip(volts, -vb, vb)
+        return np.minimum(np.maximum(volts, -vb), vb)
 
     def evaluate(self, theta: np.ndarray, thetadot: np.ndarray, current: np.ndarray,
                  volts: np.ndarray, temp: Optional[np.ndarray] = None

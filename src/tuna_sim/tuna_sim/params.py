@@ -4,8 +4,10 @@ Sources
 -------
 * Segment masses, lengths and drag reference areas: Table I of Wang et al., "Design and dynamic
   simulation of a bionic tuna fish driven by electromagnetic joints", Robotica 2021 (the paper).
-* Drag coefficients C_D = 0.3 (axial) and C_F = 1.5 (lateral): project choice for a streamlined
-  body at high Reynolds number (the paper gives no values).
+* Lateral drag coefficient C_F = 1.5: project choice (the paper gives no values). Axial drag
+  C_D, fin lift factor k_lift and the air-pivot rig (turntable inertia, bearing damping):
+  fitted by scripts/calibrate_sim.py (see :class:`FluidParams`, :class:`FinParams`,
+  :class:`PivotParams` for the figures).
 * Heights and widths of the segments: project estimates from the paper's body envelope
   (450 x 120 x 60 mm, elliptic section with width:height = 2, narrowing to a caudal peduncle).
 * Electromagnetic joint values: project choice, sized so that a PD voltage servo on a 13.5 V bus
@@ -132,18 +134,32 @@ class FluidParams:
     * Added mass (strip theory, elliptic section of height h moving sideways):
       m_ay = k_lateral * rho * pi * (h/2)^2 * l (kg), yaw added inertia I_a = m_ay l^2 / 12,
       axial added mass m_ax = k_axial * m (a slender body accelerating end-on moves little
-      water; ~0.1 of the displaced mass for a 4:1 spheroid). For the fin, h is the span and
-      there is no axial added mass (thin plate edge-on).
+      water). k_axial = 0.089 is the potential-flow axial added-mass coefficient of a
+      prolate spheroid of the body's fineness 450 / 120 = 3.75 (Lamb, Hydrodynamics, 6th ed.,
+      sec. 373: k = a0 / (2 - a0), a0 = 2 (1 - e^2) / e^3 (artanh e - e), e the
+      eccentricity); the neutrally buoyant body's displaced mass is taken as m. For the fin,
+      h is the span and there is no axial added mass (thin plate edge-on).
     ``enabled = False`` removes every fluid force (used by the conservation tests).
+
+    ``cd_axial`` = 1.37 on Table I's S_x: fitted by scripts/calibrate_sim.py (with k_lift of
+    :class:`FinParams`) to the paper's Fig. 17 (ideal joints, 3 Hz, 0.3 pi, 0.26/0.26/0.12
+    rad): steady speed 0.160 m/s and 90 % rise 2.12 s (paper: 0.16 m/s after "about 2 s";
+    before the fit, C_D = 0.3, k_lift = 0.95, k_axial 0.1: 0.154 m/s, 4.75 s). The rise time
+    is (m + m_ax) over the slope of resistance minus thrust in the surge speed, so a ~2 s
+    rise needs a steep resistance. 1.37 is high for a streamlined hull (C_D ~ 0.3 on S_x, the
+    previous value); it is read as that hull value times the drag augmentation of an
+    undulating body (boundary-layer thinning, Lighthill 1971, Proc. R. Soc. B 179: factor
+    ~3-5; Ehrenstein & Eloy 2013, J. Fluid Mech. 718: ~4) plus the losses of the segment
+    gaps and the pectoral fins that the planar model lacks. With C_D = 0.3 the rise is 4.7 s.
     """
 
     enabled: bool = True
     rho: float = 1000.0
-    cd_axial: float = 0.3
+    cd_axial: float = 1.37
     cf_lateral: float = 1.5
     added_mass: bool = True
     k_lateral: float = 1.0
-    k_axial: float = 0.1
+    k_axial: float = 0.089
     fin_segment_drag: bool = False
 
 
@@ -159,16 +175,19 @@ class FinParams:
     acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
     the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
 
-    ``k_lift`` default 0.95 (2-D thin-airfoil theory gives pi, i.e. dC_L/dalpha = 2 pi):
-    calibrated with the ideal-joint Fig. 17 gait (3 Hz, 0.3 pi, 0.26/0.26/0.12 rad) to
-    about the paper's simulated 0.16 m/s (0.55 -> 0.10 m/s, 1.0 -> 0.167, 1.5 -> 0.25).
-    A low-aspect-ratio lunate fin in the body's wake keeps only a fraction of the 2-D lift;
-    this single factor absorbs that. c_d0 = 0.05 (skin friction), k_drag = 0.6 gives
-    C_D(90 deg) = 1.25, a low-aspect-ratio flat plate broadside.
+    ``k_lift`` = pi, the 2-D thin-airfoil slope (dC_L/dalpha = 2 pi), the upper bound of the
+    fit of scripts/calibrate_sim.py (with FluidParams.cd_axial) to the Fig. 17 speed
+    0.16 m/s and ~2 s rise: the fit ends on this bound (0.160 m/s, 2.12 s). Lift-based thrust
+    falls as the forward speed lowers the fin's angle of attack, which shortens the rise.
+    Caveat: steady lifting-line theory for this fin's aspect ratio (span^2 / A ~ 1.6) gives
+    only ~1.1 (Helmbold); the excess stands for unsteady (leading-edge vortex) lift of a
+    flapping fin, and C_L peaks at pi at 45 deg, above real foils' stall values. With
+    k_lift = 1.1 a 0.16 m/s fit (C_D 0.36) rises in 4.4 s. c_d0 = 0.05 (skin friction),
+    k_drag = 0.6 gives C_D(90 deg) = 1.25, a low-aspect-ratio flat plate broadside.
     """
 
     area: float = 0.00346
-    k_lift: float = 0.95
+    k_lift: float = math.pi
     c_d0: float = 0.05
     k_drag: float = 0.6
     force_point: float = 0.25
@@ -261,10 +280,16 @@ class PivotParams:
 
     ``damping`` is the pivot bearing's viscous friction (N m s/rad) on the head heading and
     ``inertia`` the yaw inertia of the turntable that turns with the head (kg m^2).
+
+    Defaults fitted by scripts/calibrate_sim.py to the swing factors of the paper's Table II
+    (ideal joints with the Fig. 17 amplitudes, 1 and 3 Hz, phase lag 0 .. 0.5 pi; bounds
+    inertia 0 .. 0.05 kg m^2, damping 0 .. 0.1 N m s/rad): MAE 0.034, max error 0.079
+    (free pivot: 0.70-0.83, MAE 0.37). 0.009 kg m^2 is a 1 kg disc of 0.27 m diameter.
+    The model's swing factor rises with phase lag (0.35 -> 0.39), the paper's does not.
     """
 
-    damping: float = 0.0
-    inertia: float = 0.0
+    damping: float = 0.0215
+    inertia: float = 0.009
 
 
 PerJoint = Union[float, Tuple[float, ...]]

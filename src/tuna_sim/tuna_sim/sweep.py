@@ -203,6 +203,34 @@ def cell_figures(frequency_hz: float, phase_lag_pi: float, run: Dict[str, np.nda
     return out
 
 
+def speed_rise(frequency_hz: float, run: Dict[str, np.ndarray], fraction: float = 0.9
+               ) -> Tuple[float, float]:
+    """(steady speed m/s, rise time s) of a water run of :func:`simulate`.
+
+    Steady speed V = CoM displacement along +x (the start heading) over the second half of
+    the run / its duration. Speed trace: one-gait-period moving window,
+    v(t_c) = (x(t + P) - x(t)) / P with P = 1 / f, stamped at the window centre t_c = t + P/2.
+    Rise time: first t_c with v >= fraction * V, linearly interpolated between samples (so
+    it varies continuously with the parameters); NaN if never reached.
+    """
+    t, x = run['t'], run['obs'][:, 0]
+    dt = float(t[1] - t[0])
+    w = max(1, int(round(1.0 / (frequency_hz * dt))))
+    v = (x[w:] - x[:-w]) / (t[w:] - t[:-w])
+    tc = 0.5 * (t[w:] + t[:-w])
+    half = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0] + dt)))
+    mean = float((x[-1] - x[half]) / (t[-1] - t[half]))
+    target = fraction * mean
+    hit = np.nonzero(v >= target)[0]
+    if hit.size == 0 or mean <= 0.0:
+        return mean, math.nan
+    k = int(hit[0])
+    if k == 0:
+        return mean, float(tc[0])
+    a = (target - v[k - 1]) / (v[k] - v[k - 1])
+    return mean, float(tc[k - 1] + a * (tc[k] - tc[k - 1]))
+
+
 def run_cell(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig) -> Dict[str, float]:
     """Simulate one cell and return its figures."""
     return cell_figures(frequency_hz, phase_lag_pi, simulate(frequency_hz, phase_lag_pi, cfg),

@@ -1,0 +1,203 @@
+"""Calibrate the simulator's free parameters against the paper's figures (ideal joints).
+
+    scripts/with-env python scripts/calibrate_sim.py [--quick] [--table3]
+
+Stages (each a bounded least-squares fit with scipy.optimize.least_squares, trust-region
+reflective, finite-difference Jacobian):
+
+(a) Air-pivot rig, Table II of Wang et al. (Robotica 2021): swing factor
+    ht = A_head / A_tail (head-tip over fin-tip half peak-to-peak, lateral = world y) of the
+    fish on a base turning about the vertical axis through its straight-body centre of
+    gravity, at 1 and 3 Hz, phase lags 0 .. 0.5 pi. Joints: ideal, the Fig. 17 amplitudes
+    (0.26, 0.26, 0.12) rad (the paper gives no amplitudes for Table II). Free: the turntable
+    yaw inertia I_t in [0, 0.05] kg m^2 (a 1 kg disc of 0.3 m diameter has
+    m r^2 / 2 = 0.011 kg m^2) and the bearing viscous damping c in [0, 0.1] N m s/rad.
+    Residuals r_ij = ht_model - ht_paper (12 cells); runs of ``--pivot-duration`` s, figures
+    over the second half.
+
+(b) Fluid, Fig. 17: ideal joints, 3 Hz, 0.3 pi, (0.26, 0.26, 0.12) rad, 0.5 s ramp, 10 s.
+    Targets: steady speed V (CoM, 5-10 s) = 0.16 m/s and the 90 % rise time (first time the
+    one-period moving-window speed reaches 0.9 V, :func:`tuna_sim.sweep.speed_rise`) = 2.0 s.
+    Free: the axial drag coefficient C_D on Table I's S_x in [0.1, 1.5] and the fin lift
+    factor k_lift (C_L = k_lift sin 2 alpha) in [0.5, pi] (pi: 2-D thin-airfoil slope
+    2 pi / rad, the upper bound of any planform). Residuals: (V - 0.16) / 0.005 and
+    (t90 - 2.0) / 0.25 (the paper's "about 2 s" is read off a plot). The axial added-mass
+    fraction is not fitted: it is set from potential theory (see FluidParams.k_axial) and
+    moves t90 by only ~0.3 s over 0 .. 0.1.
+
+(c) Optional (``--table3``), report only, no fit: Table III speeds with the EM joints at
+    13.5 V driven by the CPG and the joint controllers of the sweep's 'em' mode. A fit of
+    joint/controller parameters can be added here as another stage once the controllers are
+    settled.
+
+Prints the start values, the fitted values, the residuals and the figures before/after.
+The fitted values are stored by hand as the defaults in tuna_sim/params.py.
+"""
+
+import argparse
+import math
+import os
+import sys
+import time
+from dataclasses import replace
+from typing import Sequence, Tuple
+
+import numpy as np
+from scipy.optimize import least_squares
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim'))
+
+from tuna_sim import sweep  # noqa: E402
+from tuna_sim.params import FishParams, PivotParams  # noqa: E402
+
+LAGS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+TABLE2 = {1.0: (0.38, 0.40, 0.35, 0.40, 0.37, 0.31),
+          3.0: (0.37, 0.39, 0.35, 0.29, 0.39, 0.36)}
+TABLE3 = {1.0: (0.02, 0.02, 0.02, 0.0377, 0.03, 0.02),
+          3.0: (0.11, 0.12, 0.12, 0.12, 0.13, 0.13)}
+FIG17_SPEED = 0.16
+FIG17_RISE = 2.0
+SPEED_SCALE = 0.005
+RISE_SCALE = 0.25
+PIVOT_BOUNDS = ((0.0, 0.0), (0.05, 0.1))           # (inertia kg m^2, damping N m s/rad)
+FLUID_BOUNDS = ((0.1, 0.5), (1.5, math.pi))        # (cd_axial, k_lift)
+
+
+def uncalibrated(params: FishParams) -> FishParams:
+    """The project's values before this calibration (the fit's starting point): C_D = 0.3
+    (streamlined hull), k_lift = 0.95, k_axial = 0.1, free frictionless pivot."""
+    p = with_fluid(with_pivot(params, 0.0, 0.0), 0.3, 0.95)
+    return replace(p, fluid=replace(p.fluid, k_axial=0.1))
+
+
+def swing_table(params: FishParams, duration: float = 4.0) -> np.ndarray:
+    """Swing factors (2, 6): rows 1 and 3 Hz, columns :data:`LAGS`, ideal joints, air pivot."""
+    cfg = sweep.SweepConfig(duration=duration, env='air-pivot', params=params)
+    return np.array([[sweep.run_cell(f, lag, cfg)['swing_factor'] for lag in LAGS]
+                     for f in sorted(TABLE2)])
+
+
+def table2_array() -> np.ndarray:
+    """Table II of the paper as a (2, 6) array (rows 1, 3 Hz)."""
+    return np.array([TABLE2[f] for f in sorted(TABLE2)])
+
+
+def with_pivot(params: FishParams, inertia: float, damping: float) -> FishParams:
+    """Copy with the air-pivot rig's turntable inertia (kg m^2) and bearing damping."""
+    return replace(params, pivot=PivotParams(damping=damping, inertia=inertia))
+
+
+def with_fluid(params: FishParams, cd_axial: float, k_lift: float) -> FishParams:
+    """Copy with the axial drag coefficient and the fin lift factor changed."""
+    return replace(params, fluid=replace(params.fluid, cd_axial=cd_axial),
+                   fin=replace(params.fin, k_lift=k_lift))
+
+
+def fig17(params: FishParams, duration: float = 10.0) -> Tuple[float, float]:
+    """(steady speed m/s over the second half, 90 % rise time s) of the Fig. 17 gait."""
+    run = sweep.simulate(3.0, 0.3, sweep.SweepConfig(duration=duration, params=params))
+    return sweep.speed_rise(3.0, run, 0.9)
+
+
+def fit_pivot(params: FishParams, duration: float) -> Tuple[np.ndarray, np.ndarray, int]:
+    """Least-squares fit of (inertia, damping) to Table II; returns (x, residuals, nfev)."""
+    target = table2_array().ravel()
+
+    def res(x: Sequence[float]) -> np.ndarray:
+        return swing_table(with_pivot(params, x[0], x[1]), duration).ravel() - target
+
+    x0 = np.clip([0.01, 0.01], PIVOT_BOUNDS[0], PIVOT_BOUNDS[1])
+    sol = least_squares(res, x0, bounds=PIVOT_BOUNDS, x_scale=[0.01, 0.01],
+                        diff_step=[5e-4, 2e-3], xtol=1e-4, ftol=1e-5, max_nfev=40)
+    return sol.x, sol.fun, sol.nfev
+
+
+def fit_fluid(params: FishParams, duration: float) -> Tuple[np.ndarray, np.ndarray, int]:
+    """Least-squares fit of (cd_axial, k_lift) to the Fig. 17 speed and rise time."""
+
+    def res(x: Sequence[float]) -> np.ndarray:
+        v, rise = fig17(with_fluid(params, x[0], x[1]), duration)
+        if not math.isfinite(rise):
+            rise = duration
+        return np.array([(v - FIG17_SPEED) / SPEED_SCALE, (rise - FIG17_RISE) / RISE_SCALE])
+
+    x0 = np.array([params.fluid.cd_axial, params.fin.k_lift])
+    x0 = np.clip(x0, FLUID_BOUNDS[0], FLUID_BOUNDS[1])
+    sol = least_squares(res, x0, bounds=FLUID_BOUNDS, x_scale=[0.3, 0.5], diff_step=0.02,
+                        xtol=1e-4, ftol=1e-6, max_nfev=40)
+    return sol.x, sol.fun, sol.nfev
+
+
+def table3(params: FishParams, duration: float) -> np.ndarray:
+    """Table III cells (2, 6) in m/s with EM joints, CPG and controllers at 13.5 V."""
+    cfg = sweep.SweepConfig(duration=duration, joints='em', params=params)
+    return np.array([[sweep.run_cell(f, lag, cfg)['speed_mps'] for lag in LAGS]
+                     for f in sorted(TABLE3)])
+
+
+def _show(name: str, z: np.ndarray, ref: np.ndarray) -> None:
+    print('%s (rows 1, 3 Hz; columns %s pi):' % (name, ', '.join('%g' % a for a in LAGS)))
+    for row in z:
+        print('  ' + ' '.join('%.3f' % v for v in row))
+    print('  MAE vs paper %.4f, max |error| %.4f' % (float(np.mean(np.abs(z - ref))),
+                                                     float(np.max(np.abs(z - ref)))))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='shorter air-pivot runs (3 s)')
+    ap.add_argument('--pivot-duration', type=float, default=4.0)
+    ap.add_argument('--table3', action='store_true', help='also report Table III (EM joints)')
+    a = ap.parse_args()
+    pdur = 3.0 if a.quick else a.pivot_duration
+    t_start = time.perf_counter()
+    defaults = FishParams()
+    base = uncalibrated(defaults)
+    ref2 = table2_array()
+
+    print('== (a) air-pivot rig vs Table II (ideal joints, %.1f s runs) ==' % pdur)
+    _show('before, free pivot (I_t = 0, c = 0)', swing_table(base, pdur), ref2)
+    _show('stored defaults (I_t = %g, c = %g)' % (defaults.pivot.inertia,
+                                                  defaults.pivot.damping),
+          swing_table(defaults, pdur), ref2)
+    xp, rp, nfp = fit_pivot(base, pdur)
+    print('fitted: turntable inertia I_t = %.5f kg m^2, bearing damping c = %.5f N m s/rad '
+          '(%d evaluations)' % (xp[0], xp[1], nfp))
+    print('residuals (model - paper): %s' % np.array2string(rp.reshape(2, 6), precision=3))
+    fitted = with_pivot(base, xp[0], xp[1])
+    _show('after', swing_table(fitted, pdur), ref2)
+
+    print('\n== (b) fluid vs Fig. 17 (3 Hz, 0.3 pi, ideal joints, 10 s) ==')
+    for label, p in (('before', base), ('stored defaults', defaults)):
+        v0, r0 = fig17(p)
+        vals = (label, p.fluid.cd_axial, p.fin.k_lift, p.fluid.k_axial, v0, r0)
+        print('%s (cd_axial %.3f, k_lift %.3f, k_axial %.3f): speed 5-10 s %.4f m/s, '
+              '90 %% rise %.2f s' % vals)
+    # Fit with the axial added mass of the stored defaults (potential theory, not fitted).
+    fitted = replace(fitted, fluid=replace(fitted.fluid, k_axial=defaults.fluid.k_axial))
+    xf, rf, nff = fit_fluid(fitted, 10.0)
+    fitted = with_fluid(fitted, xf[0], xf[1])
+    v1, r1 = fig17(fitted)
+    print('fitted (k_axial %.3f): cd_axial = %.4f, k_lift = %.4f (%d evaluations; bounds '
+          'cd %s, k_lift %s)' % (fitted.fluid.k_axial, xf[0], xf[1], nff,
+                                 (FLUID_BOUNDS[0][0], FLUID_BOUNDS[1][0]),
+                                 (FLUID_BOUNDS[0][1], round(FLUID_BOUNDS[1][1], 4))))
+    print('residuals: speed %+.4f m/s, rise %+.3f s' % (rf[0] * SPEED_SCALE, rf[1] * RISE_SCALE))
+    print('after: speed 5-10 s %.4f m/s (target %.2f), 90 %% rise %.2f s (target ~%.1f)'
+          % (v1, FIG17_SPEED, r1, FIG17_RISE))
+    at_bound = [name for name, x, lo, hi in zip(('cd_axial', 'k_lift'), xf, FLUID_BOUNDS[0],
+                                                FLUID_BOUNDS[1])
+                if min(x - lo, hi - x) < 1e-3 * (hi - lo)]
+    if at_bound:
+        print('note: %s at its bound' % ', '.join(at_bound))
+
+    if a.table3:
+        print('\n== (c) Table III, EM joints + CPG + controllers at 13.5 V (report only) ==')
+        _show('Table III speed (m/s)', table3(fitted, 10.0),
+              np.array([TABLE3[f] for f in sorted(TABLE3)]))
+    print('\nruntime %.1f s' % (time.perf_counter() - t_start))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

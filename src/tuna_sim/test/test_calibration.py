@@ -1,0 +1,49 @@
+"""Calibrated defaults against the paper: Table II swing factors in air, Fig. 17 rise.
+
+The defaults of PivotParams / FluidParams / FinParams come from scripts/calibrate_sim.py;
+these tests re-measure the figures with short runs (no stored results).
+"""
+
+import math
+
+import numpy as np
+
+from tuna_sim import sweep
+from tuna_sim.params import FishParams, PivotParams
+
+LAGS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+# Table II of Wang et al. (Robotica 2021): swing factor A_head / A_tail in air on the pivot.
+TABLE2 = np.array([[0.38, 0.40, 0.35, 0.40, 0.37, 0.31],     # 1 Hz
+                   [0.37, 0.39, 0.35, 0.29, 0.39, 0.36]])    # 3 Hz
+
+
+def _swing_table(params: FishParams, duration: float = 3.0) -> np.ndarray:
+    cfg = sweep.SweepConfig(duration=duration, env='air-pivot', params=params)
+    return np.array([[sweep.run_cell(f, lag, cfg)['swing_factor'] for lag in LAGS]
+                     for f in (1.0, 3.0)])
+
+
+def test_swing_factor_in_air_matches_table2() -> None:
+    z = _swing_table(FishParams())
+    mae = float(np.mean(np.abs(z - TABLE2)))
+    free = _swing_table(FishParams(pivot=PivotParams(damping=0.0, inertia=0.0)))
+    mae_free = float(np.mean(np.abs(free - TABLE2)))
+    print('\nTable II swing factors (rows 1, 3 Hz):\n%s\nMAE %.4f (free pivot %.4f)'
+          % (np.round(z, 3), mae, mae_free))
+    assert mae <= 0.05
+    assert np.all((z > 0.25) & (z < 0.45))
+    # The rig's inertia matters: a massless frictionless pivot is far off the paper.
+    assert mae_free > 0.2
+
+
+def test_speed_rise_helper_on_a_known_curve() -> None:
+    # x(t) of v(t) = V tanh(t / tau): x = V tau ln cosh(t / tau); the one-period window mean
+    # of v is within a few per mill of v at the window centre for P << tau.
+    big_v, tau, f = 0.2, 1.0, 10.0
+    t = np.arange(1, 1001) * 0.01
+    x = big_v * tau * np.log(np.cosh(t / tau))
+    run = {'t': t, 'obs': np.stack([x] + [np.zeros_like(t)] * 9, axis=1)}
+    mean, rise = sweep.speed_rise(f, run, 0.9)
+    assert abs(mean - big_v) < 1e-3
+    assert abs(rise - tau * math.atanh(0.9 * mean / big_v)) < 0.02
+    assert math.isnan(sweep.speed_rise(f, run, 1.5)[1])
