@@ -22,6 +22,7 @@ from typing import Callable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from tuna_cpg.cpg import Cpg, CpgConfig, GaitCommand
+from tuna_cpg.swing_corrector import SwingCorrector
 from tuna_joint_control.controller import JointControllerConfig, JointControllerCore
 from tuna_sim.params import COMMAND_DELAY_S, DisturbanceParams, FishParams
 from tuna_sim.simulator import FishSimulator
@@ -64,14 +65,23 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
                disturbance: Optional[DisturbanceParams] = None,
                hall_noise: Optional[float] = None, seed: int = 0, dt: float = 0.001,
                config: Optional[Callable[[int], JointControllerConfig]] = None,
-               convergence_time: float = 0.5) -> Trace:
-    """Run the chain; ``commands`` = [(t_start, GaitCommand), ...] (first at t = 0)."""
+               convergence_time: float = 0.5,
+               corrector: Optional[SwingCorrector] = None) -> Trace:
+    """Run the chain; ``commands`` = [(t_start, GaitCommand), ...] (first at t = 0).
+
+    With a ``corrector`` (tuna_cpg.swing_corrector) the servo references are corrected the
+    way the CPG node corrects them: each joint's swing estimate is fed to it, it steps at
+    each control step, and its smoothed correction is added to the CPG output."""
     sim = FishSimulator(_sim_params(bus, disturbance, hall_noise), joints='em', env='water',
                         seed=seed, dt=dt)
     n = sim.n
     cpg = Cpg(CpgConfig(n_joints=n, convergence_time_s=convergence_time))
     pending = sorted(commands, key=lambda c: c[0])
-    cpg.set_command(pending.pop(0)[1])
+    first = pending.pop(0)[1]
+    cpg.set_command(first)
+    if corrector is not None:
+        corrector.set_command(0.0, first.frequency_hz, first.amplitudes)
+    last_est = [math.nan] * n
     if config is None:
         def config(i: int) -> JointControllerConfig:
             return JointControllerConfig(mode=mode, estimator=estimator, bus_voltage=bus)
@@ -87,13 +97,30 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
     for k in range(steps):
         t = k * h
         if pending and t + 1e-9 >= pending[0][0]:
-            cpg.set_command(pending.pop(0)[1])
+            cmd = pending.pop(0)[1]
+            cpg.set_command(cmd)
+            if corrector is not None:
+                corrector.set_command(t, cmd.frequency_hz, cmd.amplitudes)
         hall = sim.read_sensors().joint_angles
         volts = np.zeros(n)
+        servo_refs = refs
+        if corrector is not None:
+            corrector.smooth(h)
+            servo_refs = []
+            for r in refs:
+                ang, vel = corrector.corrected(r.joint, r.angle, r.velocity, r.phase,
+                                               r.frequency_hz, r.amplitude)
+                servo_refs.append(replace(r, angle=ang, velocity=vel))
         for i in range(n):
-            out = ctrls[i].update(t, float(hall[i]), refs[i])
+            out = ctrls[i].update(t, float(hall[i]), servo_refs[i])
             volts[i] = out.voltage
             corr[k, i] = (out.amplitude_correction, out.offset_correction, out.phase_advance)
+            est = out.estimate
+            if corrector is not None and est is not None and est.t != last_est[i]:
+                last_est[i] = est.t
+                corrector.add_estimate(i + 1, est.t, est.amplitude, est.phase, est.valid)
+        if corrector is not None:
+            corrector.update(t)
         t_arr[k] = t
         rec['angle'][k] = sim.joint_angles()
         rec['hall'][k] = hall

@@ -242,8 +242,15 @@ def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):
     got = _mcap_by_topic(str(out))
     assert set(got) >= {'/tuna/odom', '/clock'}
     assert not any(t.startswith('/tuna/joint') for t in got)
-    # 1 s of 100 Hz odometry, and /clock generated from the recorded time.
-    assert 95 <= len(got['/tuna/odom']) <= 102
+    # Exactly the recorded odometry whose log time lies in [first + 1 s, first + 2 s], in order
+    # (about 1 s of 100 Hz), and /clock generated from the recorded time.
+    from tuna_bringup.bagfile import RecordingReader
+    reader = RecordingReader(run_dir)
+    first = reader.scan().start_ns
+    window = [m.data for m in RecordingReader(run_dir).messages(
+        ['/tuna/odom'], first + 1_000_000_000, first + 2_000_000_000)]
+    assert 80 <= len(window) <= 130
+    assert got['/tuna/odom'] == window
     assert len(got['/clock']) >= 90
 
 

@@ -2,6 +2,9 @@
 
 Same swimming as with --backend sim (joint amplitudes and speed within 5 %), and link faults:
 1 % corrupted bytes plus an unplug/replug during the run.
+
+Both backends run the joint controllers in open loop: these tests compare the plant path (bridge,
+board, link) and a closed loop would correct, and so hide, a difference between backends.
 """
 
 import csv
@@ -91,6 +94,7 @@ class Emulator:
 
 def run_hbridge(runs_dir, name, emu, during=None):
     args = ('run', '--backend', 'hbridge', '--port', emu.link, '--duration', DURATION,
+            '--controller-mode', 'open_loop',
             '--name', name, '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status')
     th = threading.Thread(target=during) if during else None
     if th:
@@ -105,7 +109,8 @@ def run_hbridge(runs_dir, name, emu, during=None):
 
 @pytest.fixture(scope='module')
 def sim_and_hbridge(runs_dir, tmp_path_factory):
-    tuna('run', '--duration', DURATION, '--name', 'cmp-sim', '--runs-dir', runs_dir,
+    tuna('run', '--duration', DURATION, '--controller-mode', 'open_loop',
+         '--name', 'cmp-sim', '--runs-dir', runs_dir,
          '--domain-id', next_domain(), '--no-status', timeout=120)
     emu = Emulator(str(tmp_path_factory.mktemp('emu')))
     try:

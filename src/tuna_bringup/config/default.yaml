@@ -25,7 +25,7 @@ sim:
   dt: 0.001           # s, integration step
 
 controller:
-  mode: open_loop     # open_loop | closed_loop
+  mode: closed_loop   # open_loop | closed_loop (closed: swing corrector in the cpg + offset loops)
   estimator: fast     # fast | paper
 
 cpg:

@@ -67,7 +67,8 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'max_voltage': min(float(s['bus_voltage']), 32.767)}))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
-        convergence_time=float(cfg['cpg']['convergence_time']), **gait)))
+        convergence_time=float(cfg['cpg']['convergence_time']),
+        swing_correction=c['mode'] == 'closed_loop', **gait)))
     for i in range(1, n + 1):
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
                               dict(sim_time, joint_index=i, mode=c['mode'],
@@ -99,7 +100,8 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
         g[f'joint{i}/reference'] = ({'cpg'}, {f'joint{i}_controller'} | rec
                                     | ({'sim'} if ideal else set()))
         g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'}, src | rec)
-        g[f'joint{i}/swing_estimate'] = ({f'joint{i}_controller'}, rec)
+        g[f'joint{i}/swing_estimate'] = ({f'joint{i}_controller'}, rec | (
+            {'cpg'} if cfg['controller']['mode'] == 'closed_loop' else set()))
     return g
 
 

@@ -11,12 +11,13 @@ import os
 import re
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 from tuna_common import names, qos
+from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 
@@ -118,16 +119,11 @@ class Recorder(Node):
         total = sum(s.count for s in self.writer.stats.values())
         rate = total - self._last_count
         self._last_count = total
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=DiagnosticStatus.OK, name='recorder',
-                              hardware_id=os.path.basename(self.output),
-                              message=f'{total} messages on {len(self._subs)} topics')
-        st.values = [KeyValue(key='messages', value=str(total)),
-                     KeyValue(key='messages_per_second', value=str(rate)),
-                     KeyValue(key='topics', value=str(len(self._subs)))]
-        arr.status = [st]
-        self.status_pub.publish(arr)
+        self.status_pub.publish(status_array(
+            self.get_clock().now().to_msg(), 'recorder',
+            f'{total} messages on {len(self._subs)} topics',
+            {'messages': total, 'messages_per_second': rate, 'topics': len(self._subs)},
+            hardware_id=os.path.basename(self.output)))
 
     def close(self) -> None:
         self.writer.finish()

@@ -4,21 +4,29 @@ Steps the oscillators on ROS time. With use_sim_time it advances on every /clock
 (so in lockstep it answers each simulator step with the references for that step, stamped
 with it); otherwise on a timer at ``rate``. Gait commands come from parameters at start and
 from the gait_command topic; refused commands are logged and reported on /diagnostics.
+
+With ``swing_correction`` it subscribes to every joint's swing_estimate and corrects the
+published reference angle and velocity with tuna_cpg.swing_corrector (a multivariable
+Newton/Broyden step on all joints' complex swing amplitudes); the amplitude and phase fields
+of the reference stay the CPG's own, so the estimates remain relative to the command.
 """
 
 import math
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from rclpy.node import Node
-from tuna_common import names, qos
+from tuna_common import diagnostics, names, qos
+from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 from tuna_msgs.msg import GaitCommand as GaitCommandMsg
-from tuna_msgs.msg import JointReference
+from tuna_msgs.msg import JointReference, SwingEstimate
 
 from .cpg import Cpg, CpgConfig, GaitCommand, validate_command
+from .swing_corrector import SwingCorrector, SwingCorrectorConfig
+from .swing_prior import CORRECTION_PRIOR, PRIOR
 
 GAIT_PARAMS = ('frequency', 'phase_lag', 'amplitudes', 'offsets', 'drive_mode')
 
@@ -51,6 +59,30 @@ class CpgNode(Node):
             raise ValueError('gait parameters refused: ' + '; '.join(reasons))
         self.cpg = Cpg(self.cfg)
         self.cpg.set_command(cmd)
+        self.correct = declare(self, 'swing_correction', False,
+                               'correct the references from all joints\' swing estimates '
+                               '(with the controllers in closed_loop, swing_loop gait)',
+                               read_only=True)
+        gain = declare(self, 'correction_gain', SwingCorrectorConfig.gain,
+                       'swing corrector: Newton step fraction per update', 0.0, 1.0,
+                       read_only=True)
+        settle = declare(self, 'correction_settle_periods', SwingCorrectorConfig.settle_periods,
+                         'swing corrector: swing periods to wait after a step', 0.0, 20.0,
+                         read_only=True)
+        cmax = declare(self, 'correction_max', SwingCorrectorConfig.max_correction_rad,
+                       'swing corrector: bound on each joint\'s complex correction', 0.0, 1.5,
+                       unit='rad', read_only=True)
+        delay = declare(self, 'estimate_delay', 0.05,
+                        'swing estimates are used this long after their stamp, in stamp '
+                        'order, so the result does not depend on when DDS delivers them',
+                        0.0, 1.0, unit='s', read_only=True)
+        self._estimate_delay_ns = int(round(delay * 1e9))
+        self._pending = []  # (stamp ns, joint, message), applied when due
+        self._last_ns = None
+        self.corrector = SwingCorrector(SwingCorrectorConfig(
+            n_joints=n, gain=gain, settle_periods=settle, max_correction_rad=cmax,
+            prior=PRIOR if n == 3 else {}, correction_prior=CORRECTION_PRIOR if n == 3 else {}))
+        self._command_corrector()
         self.add_on_set_parameters_callback(self._on_set)
         self.refused = ''
         self.pubs = [self.create_publisher(JointReference, names.joint_reference(i), qos.STREAM)
@@ -58,7 +90,10 @@ class CpgNode(Node):
         self.diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
         self.create_subscription(GaitCommandMsg, names.GAIT_COMMAND, self._on_command,
                                  qos.LATCHED)
-        self._last_ns = None
+        if self.correct:
+            for i in range(1, n + 1):
+                self.create_subscription(SwingEstimate, names.swing_estimate(i),
+                                         self._on_estimate, qos.STATUS)
         self._last_msgs = []
         self._next_pub_ns = None
         self._period_ns = int(round(1e9 / self.rate))
@@ -84,6 +119,7 @@ class CpgNode(Node):
             self.get_logger().error(f'gait command refused, keeping the current gait: {exc}')
             return
         self.refused = ''
+        self._command_corrector()
         self.get_logger().info(
             f'gait: {cmd.frequency_hz:.2f} Hz, lag {cmd.phase_lag_rad / math.pi:.3f} pi, '
             f'amplitudes {list(cmd.amplitudes)}, offsets {list(cmd.offsets)}, '
@@ -107,7 +143,27 @@ class CpgNode(Node):
         if reasons:
             return SetParametersResult(successful=False, reason='; '.join(reasons))
         self.cpg.set_command(cmd)
+        self._command_corrector()
         return SetParametersResult(successful=True)
+
+    def _command_corrector(self) -> None:
+        cmd = self.cpg.command
+        t = self.cpg.t if self._last_ns is not None else 0.0
+        self.corrector.set_command(t, cmd.frequency_hz, cmd.amplitudes)
+
+    def _on_estimate(self, m: SwingEstimate) -> None:
+        if 1 <= m.joint_index <= self.cfg.n_joints:
+            t_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            self._pending.append((t_ns, m.joint_index, m))
+
+    def _apply_due_estimates(self, t_ns: int) -> None:
+        """Hand the corrector every estimate stamped at least estimate_delay before t_ns."""
+        due = [e for e in self._pending if e[0] + self._estimate_delay_ns <= t_ns]
+        if not due:
+            return
+        self._pending = [e for e in self._pending if e[0] + self._estimate_delay_ns > t_ns]
+        for t_e, joint, m in sorted(due, key=lambda e: (e[0], e[1])):
+            self.corrector.add_estimate(joint, t_e * 1e-9, m.amplitude, m.phase, m.valid)
 
     # ------------------------------------------------------------------ stepping
     def _on_clock(self, m: Clock) -> None:
@@ -123,10 +179,17 @@ class CpgNode(Node):
             self.cpg.set_command(cmd)
             self._last_ns = t_ns
             self._next_pub_ns = t_ns
+            self.corrector.reset()
+            self._command_corrector()
             samples = self.cpg.sample()
         elif t_ns > self._last_ns:
-            samples = self.cpg.step((t_ns - self._last_ns) * 1e-9)
+            dt = (t_ns - self._last_ns) * 1e-9
+            samples = self.cpg.step(dt)
             self._last_ns = t_ns
+            if self.correct:
+                self._apply_due_estimates(t_ns)
+                self.corrector.update(t_ns * 1e-9)
+                self.corrector.smooth(dt)
         else:
             if t_ns == self._last_ns:
                 for pub, msg in zip(self.pubs, self._last_msgs):
@@ -138,7 +201,11 @@ class CpgNode(Node):
         sec, nsec = divmod(t_ns, 1_000_000_000)
         self._last_msgs = []
         for pub, s in zip(self.pubs, samples):
-            msg = JointReference(joint_index=s.joint, angle=s.angle, velocity=s.velocity,
+            angle, velocity = s.angle, s.velocity
+            if self.correct:
+                angle, velocity = self.corrector.corrected(s.joint, angle, velocity, s.phase,
+                                                           s.frequency_hz, s.amplitude)
+            msg = JointReference(joint_index=s.joint, angle=angle, velocity=velocity,
                                  frequency=s.frequency_hz, amplitude=s.amplitude,
                                  offset=s.offset, phase=s.phase, phase_lag=s.phase_lag_rad,
                                  drive_mode=names.drive_mode_code(s.drive_mode))
@@ -148,18 +215,14 @@ class CpgNode(Node):
             self._last_msgs.append(msg)
 
     def _publish_status(self) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
         cmd = self.cpg.command
-        st = DiagnosticStatus(name=f'{self.get_namespace().rstrip("/")}/cpg',
-                              level=DiagnosticStatus.WARN if self.refused
-                              else DiagnosticStatus.OK,
-                              message=self.refused or 'running')
-        st.values = [KeyValue(key='frequency_hz', value=f'{cmd.frequency_hz:.4f}'),
-                     KeyValue(key='phase_lag_rad', value=f'{cmd.phase_lag_rad:.4f}'),
-                     KeyValue(key='drive_mode', value=cmd.drive_mode)]
-        arr.status = [st]
-        self.diag.publish(arr)
+        self.diag.publish(status_array(
+            self.get_clock().now().to_msg(), f'{self.get_namespace().rstrip("/")}/cpg',
+            self.refused or 'running',
+            {'frequency_hz': f'{cmd.frequency_hz:.4f}',
+             'phase_lag_rad': f'{cmd.phase_lag_rad:.4f}', 'drive_mode': cmd.drive_mode,
+             'swing_correction': self.correct, 'correction_updates': self.corrector.updates},
+            level=diagnostics.WARN if self.refused else diagnostics.OK))
 
 
 def main(args=None) -> int:

@@ -47,3 +47,24 @@ def test_closed_loop_holds_the_other_joints_and_the_bus(single_joint):
     for j in (1, 2):
         assert abs(bm.window_error(tr, j, 15.0)[1]) <= 0.25 * DEG
     assert np.max(np.abs(tr.voltage)) <= 13.5
+
+
+def test_gait_corrector_makes_the_coupled_chain_follow_at_3_hz():
+    from tuna_cpg.swing_corrector import SwingCorrector, SwingCorrectorConfig
+    from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR
+    from tuna_joint_control.controller import JointControllerConfig
+    cmd = bm.GaitCommand(3.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))
+    corr = SwingCorrector(SwingCorrectorConfig(prior=PRIOR, correction_prior=CORRECTION_PRIOR))
+
+    def config(i):
+        return bm.JointControllerConfig(mode='closed_loop', swing_loop='gait')
+
+    assert bm.JointControllerConfig is JointControllerConfig
+    tr = bm.run_motion([(0.0, cmd)], 10.0, config=config, corrector=corr)
+    for a, c in zip(bm.amplitudes(tr, 5.0), cmd.amplitudes):
+        assert abs(a - c) <= 0.02 * c
+    for lag in bm.phase_lags(tr, 5.0):
+        assert abs(lag - 0.3 * math.pi) <= 0.02 * math.pi
+    assert np.max(np.abs(tr.voltage)) <= 13.5
+    open_loop = bm.run_motion([(0.0, cmd)], 4.0, 'open_loop')
+    assert abs(bm.amplitudes(open_loop, 2.0)[2] - 0.12) > 0.05  # what it corrects

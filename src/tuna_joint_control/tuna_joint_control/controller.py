@@ -53,6 +53,7 @@ from tuna_joint_control.estimator import FastSwingEstimator, FftSwingEstimator, 
 from tuna_joint_control.pid import Pid, PidGains, validate_gains
 
 MODES = ('open_loop', 'closed_loop')
+SWING_LOOPS = ('joint', 'gait')
 ESTIMATORS = ('paper', 'fast')
 DRIVE_MODES = ('cruise', 'burst')
 
@@ -118,7 +119,10 @@ def default_outer_gains(estimator: str, limit: float) -> PidGains:
 class JointControllerConfig:
     """Configuration of :class:`JointControllerCore` (SI units, rad).
 
-    mode 'open_loop' | 'closed_loop'; estimator 'paper' (FFT groups) | 'fast' (per-period
+    mode 'open_loop' | 'closed_loop'; swing_loop 'joint' (closed_loop corrects amplitude and
+    phase here, per joint) | 'gait' (only the offset loop runs here: the swing is corrected
+    for all joints together upstream, tuna_cpg.swing_corrector); estimator 'paper' (FFT
+    groups) | 'fast' (per-period
     least squares); servo gains; bus_voltage (V); stale_timeout_s (s); velocity_filter_tau_s
     (s); amplitude_pid / offset_pid (None: :func:`default_outer_gains`; their output limits
     are intersected with the correction limits); phase_gain k_phi (per update) and
@@ -130,6 +134,7 @@ class JointControllerConfig:
 
     mode: str = 'open_loop'
     estimator: str = 'fast'
+    swing_loop: str = 'joint'
     servo: ServoGains = field(default_factory=ServoGains)
     bus_voltage: float = 13.5
     stale_timeout_s: float = 0.1
@@ -155,6 +160,9 @@ class JointControllerConfig:
         reasons = []
         if self.mode not in MODES:
             reasons.append('mode must be one of %s, got %r' % (MODES, self.mode))
+        if self.swing_loop not in SWING_LOOPS:
+            reasons.append('swing_loop must be one of %s, got %r'
+                           % (SWING_LOOPS, self.swing_loop))
         if self.estimator not in ESTIMATORS:
             reasons.append('estimator must be one of %s, got %r'
                            % (ESTIMATORS, self.estimator))
@@ -436,7 +444,7 @@ class JointControllerCore:
         if dt_est is None or dt_est <= 0.0:
             dt_est = self._window_length(ref)
         self._c_x = self._pid_x.update(ref.offset, est.offset, dt_est)
-        if not has_phase:
+        if not has_phase or cfg.swing_loop == 'gait':
             return
         # Complex amplitudes against the CPG phase: y ~ Re(Z e^{i phi}) with Z = A e^{i delta}
         # written as in-phase (sin phi) + i quadrature (cos phi).

@@ -19,10 +19,11 @@ from dataclasses import replace
 import math
 from typing import Dict, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from tuna_common import names, qos
+from tuna_common import diagnostics, names, qos
+from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 from tuna_cpg.cpg import JointReferenceSample
@@ -50,6 +51,10 @@ class JointControllerNode(Node):
         stale = declare(self, 'stale_timeout', 0.1,
                         'joint-state age (ROS time) after which the coil is switched off',
                         0.001, 10.0, unit='s', read_only=True)
+        swing_loop = declare(self, 'swing_loop', 'gait',
+                             'closed_loop swing correction: gait (all joints together in the '
+                             'cpg, swing_correction) or joint (per-joint PI here)',
+                             choices=('gait', 'joint'), read_only=True)
         self.pairing = declare(self, 'pairing', 'exact',
                                'exact: same-stamp pairs (lockstep); latest: every joint state '
                                'with the newest reference (wall time)',
@@ -72,7 +77,8 @@ class JointControllerNode(Node):
             self, 'outer_ti', outer.ti, 'amplitude/offset/quadrature PID: integral time',
             0.001, 1000.0, unit='s', read_only=True))
         self.core = JointControllerCore(JointControllerConfig(
-            mode=mode, estimator=estimator, bus_voltage=bus, stale_timeout_s=stale, servo=servo,
+            mode=mode, estimator=estimator, swing_loop=swing_loop, bus_voltage=bus,
+            stale_timeout_s=stale, servo=servo,
             amplitude_pid=outer, offset_pid=outer, quadrature_pid=outer))
         self.stale_timeout_ns = int(stale * 1e9)
         self.name = names.joint_name(self.index)
@@ -208,17 +214,13 @@ class JointControllerNode(Node):
             self.est_pub.publish(m)
 
     def _publish_status(self) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(
-            name=f'{self.get_namespace().rstrip("/")}/{self.get_name()}',
-            level=DiagnosticStatus.WARN if self.stale else DiagnosticStatus.OK,
-            message='stale feedback: coil off' if self.stale else 'running')
-        st.values = [KeyValue(key='mode', value=self.core.config.mode),
-                     KeyValue(key='pairing', value=self.pairing),
-                     KeyValue(key='estimator', value=self.core.config.estimator)]
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        self.diag_pub.publish(status_array(
+            self.get_clock().now().to_msg(),
+            f'{self.get_namespace().rstrip("/")}/{self.get_name()}',
+            'stale feedback: coil off' if self.stale else 'running',
+            {'mode': self.core.config.mode, 'pairing': self.pairing,
+             'estimator': self.core.config.estimator},
+            level=diagnostics.WARN if self.stale else diagnostics.OK))
 
 
 def main(args=None) -> int:

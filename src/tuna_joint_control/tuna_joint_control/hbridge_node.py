@@ -19,7 +19,7 @@ import threading
 import time
 from typing import Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
@@ -28,6 +28,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 import serial
 from tuna_common import names, qos
+from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 from tuna_msgs.msg import CoilCommand
@@ -345,13 +346,10 @@ class HBridgeNode(Node):
         else:
             level, text = DiagnosticStatus.OK, 'link up'
         self._prev_errors = errors
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(name=f'{self.get_namespace().rstrip("/")}/{self.get_name()}',
-                              level=level, message=text, hardware_id=self.port)
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in st_vals.items()]
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        self.diag_pub.publish(status_array(
+            self.get_clock().now().to_msg(),
+            f'{self.get_namespace().rstrip("/")}/{self.get_name()}', text, st_vals,
+            level=level, hardware_id=self.port))
 
     def close(self) -> None:
         """Coils off, then stop the reader."""

@@ -18,7 +18,7 @@ import math
 import time
 from typing import Dict, List, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 from tuna_common import names, qos
+from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 from tuna_msgs.msg import CoilCommand, JointReference
@@ -241,16 +242,11 @@ class SimNode(Node):
         self._sent_wall = time.monotonic()
 
     def _publish_status(self) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
         state = 'finished' if self.finished else ('running' if self.running else 'waiting')
-        st = DiagnosticStatus(name=f'{self.get_namespace().rstrip("/")}/sim',
-                              level=DiagnosticStatus.OK, message=state)
-        st.values = [KeyValue(key='sim_time_s', value=f'{self._t_ns() / 1e9:.3f}'),
-                     KeyValue(key='timing', value=self.timing),
-                     KeyValue(key='joints', value=self.joint_mode)]
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        self.diag_pub.publish(status_array(
+            self.get_clock().now().to_msg(), f'{self.get_namespace().rstrip("/")}/sim', state,
+            {'sim_time_s': f'{self._t_ns() / 1e9:.3f}', 'timing': self.timing,
+             'joints': self.joint_mode}))
 
 
 def main(args=None) -> int:

@@ -261,9 +261,12 @@ def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: 
             if progress:
                 progress(done, len(cells))
     else:
-        # Load the compiled kernels once here; the forked workers inherit them.
+        # Load the compiled kernels once here; forked workers inherit them. A process that
+        # has loaded rclpy may run middleware threads (not visible to Python) that a fork
+        # would copy mid-lock, so then the workers come from a clean fork server and load
+        # the kernels from numba's on-disk cache.
         run_cell(cells[0][0], cells[0][1], replace(cfg, duration=4.0 / cfg.control_rate))
-        ctx = mp.get_context('fork')
+        ctx = mp.get_context('forkserver' if 'rclpy' in sys.modules else 'fork')
         with ctx.Pool(workers) as pool:
             for i, res in pool.imap_unordered(_cell_task, tasks):
                 results[i] = res
