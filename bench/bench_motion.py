@@ -226,6 +226,19 @@ DISTURBANCE = DisturbanceParams(offset_torque=(0.04, 0.0, 0.0), extra_viscous=(0
                                 thermal_resistance=40.0, speedup=20.0)
 
 
+def gait_corrected() -> Tuple[Callable[[int], JointControllerConfig], SwingCorrector]:
+    """The graph's default closed loop: the cpg node's gait-level corrector and controllers
+    with only their offset loops (swing_loop 'gait')."""
+    from tuna_cpg.swing_corrector import SwingCorrectorConfig
+    from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR
+
+    def config(i: int, bus: float = 13.5) -> JointControllerConfig:
+        return JointControllerConfig(mode='closed_loop', swing_loop='gait', bus_voltage=bus)
+
+    return config, SwingCorrector(SwingCorrectorConfig(prior=PRIOR,
+                                                       correction_prior=CORRECTION_PRIOR))
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='shorter runs')
@@ -245,8 +258,13 @@ def main(argv: Optional[List[str]] = None) -> int:
                      w[1] / DEG, ts, float(np.max(np.abs(tr.voltage)))))
             sys.stdout.flush()
     if '2' in only:
-        for mode in ('open_loop', 'closed_loop'):
-            tr = run_motion([(0.0, PHASE_GAIT)], 20.0, mode, 'fast', bus=35.0)
+        for mode in ('open_loop', 'closed_loop', 'corrected'):
+            if mode == 'corrected':
+                cfg, corr = gait_corrected()
+                tr = run_motion([(0.0, PHASE_GAIT)], 20.0, bus=35.0,
+                                config=lambda i: cfg(i, 35.0), corrector=corr)
+            else:
+                tr = run_motion([(0.0, PHASE_GAIT)], 20.0, mode, 'fast', bus=35.0)
             lags = phase_lags(tr, 15.0)
             amps = amplitudes(tr, 15.0)
             print('item2 %-11s 5 Hz 35 V: lags %s pi (cmd 0.300), amplitudes %s rad, max |V| %.1f'
@@ -254,14 +272,20 @@ def main(argv: Optional[List[str]] = None) -> int:
                      ' '.join('%.3f' % x for x in amps), float(np.max(np.abs(tr.voltage)))))
             sys.stdout.flush()
     if '3' in only:
-        tr = run_motion(STEPS, 40.0, 'closed_loop', 'fast')
-        worst = 0.0
-        for i in range(3):
-            f = cycle_fits(tr, i, 5.0)
-            worst = max(worst, float(np.max((f[:, 1] - f[:, 4]) / f[:, 4])))
-        print('item3 closed_loop fast steps 2->4 Hz, amplitude, offset: worst cycle amplitude '
-              'overshoot %.1f %% of the command, max |V| %.2f (bus 13.5)'
-              % (100 * worst, float(np.max(np.abs(tr.voltage)))))
+        for mode in ('closed_loop', 'corrected'):
+            if mode == 'corrected':
+                cfg, corr = gait_corrected()
+                tr = run_motion(STEPS, 40.0, config=cfg, corrector=corr)
+            else:
+                tr = run_motion(STEPS, 40.0, 'closed_loop', 'fast')
+            worst = 0.0
+            for i in range(3):
+                f = cycle_fits(tr, i, 5.0)
+                worst = max(worst, float(np.max((f[:, 1] - f[:, 4]) / f[:, 4])))
+            print('item3 %-11s steps 2->4 Hz, amplitude, offset: worst cycle amplitude '
+                  'overshoot %.1f %% of the command, max |V| %.2f (bus 13.5)'
+                  % (mode, 100 * worst, float(np.max(np.abs(tr.voltage)))))
+            sys.stdout.flush()
     return 0
 
 
