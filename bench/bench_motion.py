@@ -165,6 +165,43 @@ def cycle_fits(tr: Trace, joint: int, t_from: float = 0.0, t_to: float = math.in
     return np.array(rows)
 
 
+def step_overshoot(tr: Trace, steps: Sequence[Tuple[float, GaitCommand]], joint: int,
+                   t_from: float = 5.0) -> float:
+    """Worst overshoot of the joint's swing amplitude over the gait steps, as a fraction of
+    the commanded amplitude (the classic step-response overshoot).
+
+    Per reference cycle the angle is fitted with c0 + c1 (t - tm) + A sin(phi + p) (the drift
+    term keeps an offset ramp out of A). After a step from A_old to A_new, with d the sign of
+    A_new - A_old, overshoot = max over the cycles until the next step of d (A - A_new) / A_new;
+    where the amplitude command does not change (frequency and offset steps) d = +1: any excess
+    above the command counts.
+    """
+    y = tr.angle[:, joint]
+    un = np.unwrap(tr.phase[:, joint])
+    idx = np.nonzero(tr.t >= t_from)[0]
+    cyc = np.floor((un - un[idx[0]]) / (2 * math.pi)).astype(int)
+    fits = []
+    for c in np.unique(cyc[idx]):
+        sel = idx[cyc[idx] == c]
+        if sel.size < 8 or (un[sel[-1]] - un[sel[0]]) < 2 * math.pi * 0.9:
+            continue
+        t = tr.t[sel]
+        basis = np.column_stack([np.ones(sel.size), t - t.mean(), np.sin(tr.phase[sel, joint]),
+                                 np.cos(tr.phase[sel, joint])])
+        coef, *_ = np.linalg.lstsq(basis, y[sel], rcond=None)
+        fits.append((t[-1], math.hypot(coef[2], coef[3])))
+    worst = 0.0
+    for k in range(1, len(steps)):
+        t0 = steps[k][0]
+        t1 = steps[k + 1][0] if k + 1 < len(steps) else math.inf
+        a_old, a_new = steps[k - 1][1].amplitudes[joint], steps[k][1].amplitudes[joint]
+        d = 1.0 if a_new >= a_old else -1.0
+        for t_end, amp in fits:
+            if t0 < t_end <= t1:
+                worst = max(worst, d * (amp - a_new) / a_new)
+    return worst
+
+
 def _fit(y: np.ndarray, ph: np.ndarray) -> Tuple[float, float, float]:
     basis = np.column_stack([np.ones_like(ph), np.sin(ph), np.cos(ph)])
     coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
@@ -279,12 +316,15 @@ def main(argv: Optional[List[str]] = None) -> int:
             else:
                 tr = run_motion(STEPS, 40.0, 'closed_loop', 'fast')
             worst = 0.0
+            lag = 0.0
             for i in range(3):
                 f = cycle_fits(tr, i, 5.0)
-                worst = max(worst, float(np.max((f[:, 1] - f[:, 4]) / f[:, 4])))
-            print('item3 %-11s steps 2->4 Hz, amplitude, offset: worst cycle amplitude '
-                  'overshoot %.1f %% of the command, max |V| %.2f (bus 13.5)'
-                  % (mode, 100 * worst, float(np.max(np.abs(tr.voltage)))))
+                lag = max(lag, float(np.max((f[:, 1] - f[:, 4]) / f[:, 4])))
+                worst = max(worst, step_overshoot(tr, STEPS, i))
+            print('item3 %-11s steps 2->4 Hz, amplitude, offset: worst overshoot %.1f %% of the '
+                  'command; largest excess over the CPG\'s instantaneous amplitude %.1f %%; '
+                  'max |V| %.2f (bus 13.5)'
+                  % (mode, 100 * worst, 100 * lag, float(np.max(np.abs(tr.voltage)))))
             sys.stdout.flush()
     return 0
 

@@ -68,3 +68,16 @@ def test_gait_corrector_makes_the_coupled_chain_follow_at_3_hz():
     assert np.max(np.abs(tr.voltage)) <= 13.5
     open_loop = bm.run_motion([(0.0, cmd)], 4.0, 'open_loop')
     assert abs(bm.amplitudes(open_loop, 2.0)[2] - 0.12) > 0.05  # what it corrects
+
+
+def test_gait_steps_without_overshoot_or_bus_excess():
+    """Item 3: 2 -> 4 Hz, an amplitude step and an offset step, with the graph's default
+    closed loop (gait corrector): overshoot within 10 % of the amplitude, |V| within the bus."""
+    cfg, corr = bm.gait_corrected()
+    tr = bm.run_motion(bm.STEPS, 40.0, config=cfg, corrector=corr)
+    for joint in range(3):
+        assert bm.step_overshoot(tr, bm.STEPS, joint) < 0.10, joint
+    assert float(np.max(np.abs(tr.voltage))) <= 13.5
+    # The metric sees a real overshoot: the per-joint loops alone overshoot far more.
+    tr_joint = bm.run_motion(bm.STEPS, 40.0, 'closed_loop', 'fast')
+    assert max(bm.step_overshoot(tr_joint, bm.STEPS, j) for j in range(3)) > 0.3
