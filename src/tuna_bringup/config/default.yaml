@@ -30,3 +30,5 @@ controller:
 
 cpg:
   convergence_time: 0.5   # s
+  heading_mode: 'off'     # off | heading (the head gyro holds heading_target)
+  heading_target: 0.0     # rad, relative to the heading at the start

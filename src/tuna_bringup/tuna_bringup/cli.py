@@ -35,6 +35,8 @@ def _run_overrides(a: argparse.Namespace) -> Dict[str, Any]:
         o['controller']['mode'] = a.controller_mode
     if a.estimator is not None:
         o['controller']['estimator'] = a.estimator
+    if a.heading is not None:
+        o['cpg'] = {'heading_mode': 'heading', 'heading_target': a.heading}
     if a.amplitudes is not None and a.offsets is None:
         g['offsets'] = [0.0] * len(g['amplitudes'])
     return o
@@ -153,6 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--timing', choices=config_mod.TIMINGS)
     r.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES)
     r.add_argument('--estimator', choices=config_mod.ESTIMATORS)
+    r.add_argument('--heading', type=float, metavar='RAD',
+                   help='hold this heading (rad, relative to the start) with the head gyro')
     r.add_argument('--no-status', action='store_true', help='no live status line')
     r.set_defaults(func=cmd_run)
 

@@ -17,6 +17,7 @@ ENVS = ('water', 'air-pivot')
 TIMINGS = ('lockstep', 'realtime')
 CONTROL_MODES = ('open_loop', 'closed_loop')
 ESTIMATORS = ('fast', 'paper')
+HEADING_MODES = ('off', 'heading')
 JOINT_LIMIT = 0.6  # rad, the joint stops
 
 
@@ -147,6 +148,8 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
     choice('controller.mode', c.get('mode'), CONTROL_MODES)
     choice('controller.estimator', c.get('estimator'), ESTIMATORS)
     number('cpg.convergence_time', cfg['cpg'].get('convergence_time'), 0.01, 10.0)
+    choice('cpg.heading_mode', cfg['cpg'].get('heading_mode'), HEADING_MODES)
+    number('cpg.heading_target', cfg['cpg'].get('heading_target'), -math.pi, math.pi)
     return p
 
 

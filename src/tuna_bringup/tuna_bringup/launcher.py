@@ -68,6 +68,8 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']),
+        heading_mode=cfg['cpg']['heading_mode'],
+        heading_target=float(cfg['cpg']['heading_target']),
         swing_correction=c['mode'] == 'closed_loop', **gait)))
     for i in range(1, n + 1):
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
@@ -90,7 +92,7 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     src = {'hbridge'} if hb else {'sim'}   # the node that stands for the fish
     g = {
         'joint_states': (src, ctrls | rec),
-        'imu': (src, rec),
+        'imu': (src, rec | ({'cpg'} if cfg['cpg']['heading_mode'] != 'off' else set())),
         'odom': (src, rec | {'launcher'}),
         'gait_command': ({'launcher'}, {'cpg'} | rec),
     }

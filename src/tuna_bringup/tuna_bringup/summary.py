@@ -31,6 +31,7 @@ class RunData:
     odom_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     odom_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     odom_vx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    odom_yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))  # rad, unwrapped
     joint_names: List[str] = field(default_factory=list)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -56,6 +57,8 @@ def load_run(path: str, namespace: str = '/tuna') -> RunData:
         d.odom_t = np.array([_t(o.header.stamp) for o in odom])
         d.odom_xy = np.array([(o.pose.pose.position.x, o.pose.pose.position.y) for o in odom])
         d.odom_vx = np.array([o.twist.twist.linear.x for o in odom])
+        d.odom_yaw = np.unwrap([2.0 * math.atan2(o.pose.pose.orientation.z,
+                                                 o.pose.pose.orientation.w) for o in odom])
     js = _decode(by_topic.get(f'{ns}/joint_states', []), 'sensor_msgs/msg/JointState')
     if js:
         d.joint_names = list(js[0].name)
@@ -99,6 +102,8 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
         h = second_half(d.odom_t)
         out['mean_speed_mps'] = mean_speed(d.odom_t[h], d.odom_xy[h, 0], d.odom_xy[h, 1])
         out['distance_m'] = float(np.hypot(*(d.odom_xy[-1] - d.odom_xy[0])))
+        last = d.odom_t >= d.odom_t[-1] - 1.0
+        out['heading_rad'] = float(np.mean(d.odom_yaw[last]))  # mean over the last second
     gait = cfg['gait']
     f = float(gait['frequency'])
     lag_cmd = float(gait['phase_lag_pi']) * math.pi
@@ -131,6 +136,8 @@ def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
     sp = s.get('mean_speed_mps', float('nan'))
     lines.append(f'mean speed        {sp:.4f} m/s over the second half'
                  + (f' ({sp / 0.45:.3f} body lengths/s)' if sp == sp else ''))
+    if 'heading_rad' in s:
+        lines.append(f'heading           {s["heading_rad"]:+.3f} rad (mean of the last second)')
     if s['joints']:
         lines.append('joint   amplitude (rad)      offset (rad)        phase lag (pi rad)')
         lines.append('        achieved / cmd       achieved / cmd      achieved / cmd')

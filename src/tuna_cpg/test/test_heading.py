@@ -16,7 +16,7 @@ def test_wrap_angle():
 
 
 def test_heading_error_takes_short_way():
-    ctl = HeadingController(HeadingControllerConfig(kp=0.1, ki=0.0))
+    ctl = HeadingController(HeadingControllerConfig(kp=0.1, ki=0.0, turn_sign=1.0))
     # Heading 179 deg, target -179 deg: the error is +2 deg, not -358 deg.
     b = ctl.update_heading(0.01, math.radians(179), math.radians(-179))
     assert b == pytest.approx(0.1 * math.radians(2), rel=1e-9)
@@ -29,7 +29,7 @@ def test_bias_limits_keep_joint_limits():
     cpg.set_command(GaitCommand(2.0, 0.3, (0.3, 0.2, 0.1), (0.2, 0.0, -0.2)))
     assert cpg.set_offset_bias(1.0) == pytest.approx(0.1)
     assert cpg.set_offset_bias(-1.0) == pytest.approx(-0.3)
-    ctl = HeadingController(HeadingControllerConfig(max_bias_rad=0.5))
+    ctl = HeadingController(HeadingControllerConfig(max_bias_rad=0.5, turn_sign=1.0))
     b = ctl.update_heading(0.01, 0.0, 3.0, cpg.bias_limits())
     assert b == pytest.approx(0.1)
 
@@ -48,7 +48,7 @@ def _simulate_yaw(ctl, mode, target, duration, dt=0.01, gain=2.0, tau=0.5, sign=
 
 
 def test_heading_loop_converges_on_toy_model():
-    ctl = HeadingController()
+    ctl = HeadingController(HeadingControllerConfig(turn_sign=1.0))  # the toy model's sign
     psi, r = _simulate_yaw(ctl, 'heading', 1.0, 30.0)
     assert abs(wrap_angle(psi - 1.0)) < 0.01 and abs(r) < 0.01
 
@@ -60,13 +60,13 @@ def test_heading_loop_with_negative_turn_sign():
 
 
 def test_yaw_rate_loop_converges():
-    ctl = HeadingController()
+    ctl = HeadingController(HeadingControllerConfig(turn_sign=1.0))  # the toy model's sign
     _, r = _simulate_yaw(ctl, 'yaw_rate', 0.2, 20.0)
     assert r == pytest.approx(0.2, abs=2e-3)
 
 
 def test_anti_windup_recovers_quickly():
-    cfg = HeadingControllerConfig(kp=0.1, ki=1.0, max_bias_rad=0.2)
+    cfg = HeadingControllerConfig(kp=0.1, ki=1.0, max_bias_rad=0.2, turn_sign=1.0)
     ctl = HeadingController(cfg)
     for _ in range(1000):  # 10 s saturated at a large error
         ctl.update_heading(0.01, 0.0, 2.0)

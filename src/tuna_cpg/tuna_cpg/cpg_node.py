@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from rclpy.node import Node
+from sensor_msgs.msg import Imu
 from tuna_common import diagnostics, names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
@@ -25,6 +26,7 @@ from tuna_msgs.msg import GaitCommand as GaitCommandMsg
 from tuna_msgs.msg import JointReference, SwingEstimate
 
 from .cpg import Cpg, CpgConfig, GaitCommand, validate_command
+from .heading import GyroHeading, HeadingController, HeadingControllerConfig
 from .swing_corrector import SwingCorrector, SwingCorrectorConfig
 from .swing_prior import CORRECTION_PRIOR, PRIOR
 
@@ -83,6 +85,25 @@ class CpgNode(Node):
             n_joints=n, gain=gain, settle_periods=settle, max_correction_rad=cmax,
             prior=PRIOR if n == 3 else {}, correction_prior=CORRECTION_PRIOR if n == 3 else {}))
         self._command_corrector()
+        self.heading_mode = declare(self, 'heading_mode', 'off',
+                                    'off, heading (hold heading_target) or yaw_rate (hold '
+                                    'yaw_rate_target): the head gyro closes the loop by biasing '
+                                    'every zero offset', choices=('off', 'heading', 'yaw_rate'),
+                                    read_only=True)
+        self.heading_target = declare(self, 'heading_target', 0.0,
+                                      'heading to hold, relative to the heading at the start '
+                                      '(the gyro gives no absolute heading)', -math.pi, math.pi,
+                                      unit='rad')
+        self.yaw_rate_target = declare(self, 'yaw_rate_target', 0.0, 'yaw rate to hold',
+                                       -2.0, 2.0, unit='rad/s')
+        turn_sign = declare(self, 'turn_sign', HeadingControllerConfig.turn_sign,
+                            'sign of the yaw rate a positive common offset bias produces',
+                            -1.0, 1.0, read_only=True)
+        if abs(turn_sign) != 1.0:
+            raise ValueError('turn_sign must be -1 or +1')
+        self.heading = HeadingController(HeadingControllerConfig(turn_sign=turn_sign))
+        self.gyro = GyroHeading()
+        self._imu_pending = []  # (stamp ns, yaw rate), applied when due
         self.add_on_set_parameters_callback(self._on_set)
         self.refused = ''
         self.pubs = [self.create_publisher(JointReference, names.joint_reference(i), qos.STREAM)
@@ -94,6 +115,8 @@ class CpgNode(Node):
             for i in range(1, n + 1):
                 self.create_subscription(SwingEstimate, names.swing_estimate(i),
                                          self._on_estimate, qos.STATUS)
+        if self.heading_mode != 'off':
+            self.create_subscription(Imu, names.IMU, self._on_imu, qos.STREAM)
         self._last_msgs = []
         self._next_pub_ns = None
         self._period_ns = int(round(1e9 / self.rate))
@@ -126,6 +149,11 @@ class CpgNode(Node):
             f'{cmd.drive_mode}')
 
     def _on_set(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'heading_target':
+                self.heading_target = float(p.value)
+            elif p.name == 'yaw_rate_target':
+                self.yaw_rate_target = float(p.value)
         cur = self.cpg.command
         vals = {'frequency': cur.frequency_hz, 'phase_lag': cur.phase_lag_rad,
                 'amplitudes': cur.amplitudes, 'offsets': cur.offsets,
@@ -155,6 +183,31 @@ class CpgNode(Node):
         if 1 <= m.joint_index <= self.cfg.n_joints:
             t_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             self._pending.append((t_ns, m.joint_index, m))
+
+    def _on_imu(self, m: Imu) -> None:
+        t_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        self._imu_pending.append((t_ns, float(m.angular_velocity.z)))
+
+    def _steer(self, t_ns: int, dt: float) -> None:
+        """Heading loop: gyro samples older than estimate_delay, in stamp order (as the swing
+        estimates, so lockstep results do not depend on delivery), then one PI step."""
+        due = sorted(e for e in self._imu_pending if e[0] + self._estimate_delay_ns <= t_ns)
+        self._imu_pending = [e for e in self._imu_pending
+                             if e[0] + self._estimate_delay_ns > t_ns]
+        f = self.cpg.command.frequency_hz
+        self.gyro.window_s = 1.0 / f if f > 0.2 else 1.0
+        for t_e, r in due:
+            self.gyro.add(t_e * 1e-9, r)
+        if not self.gyro.ready:
+            return
+        limits = self.cpg.bias_limits()
+        if self.heading_mode == 'heading':
+            bias = self.heading.update_heading(dt, self.gyro.mean_heading(),
+                                               self.heading_target, limits)
+        else:
+            bias = self.heading.update_yaw_rate(dt, self.gyro.mean_yaw_rate(),
+                                                self.yaw_rate_target, limits)
+        self.cpg.set_offset_bias(bias)
 
     def _apply_due_estimates(self, t_ns: int) -> None:
         """Hand the corrector every estimate stamped at least estimate_delay before t_ns."""
@@ -186,6 +239,8 @@ class CpgNode(Node):
             dt = (t_ns - self._last_ns) * 1e-9
             samples = self.cpg.step(dt)
             self._last_ns = t_ns
+            if self.heading_mode != 'off':
+                self._steer(t_ns, dt)
             if self.correct:
                 self._apply_due_estimates(t_ns)
                 self.corrector.update(t_ns * 1e-9)

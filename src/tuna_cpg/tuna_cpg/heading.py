@@ -54,8 +54,10 @@ class HeadingControllerConfig:
 
     kp (rad bias per rad of heading error), ki (rad bias per rad s), yaw_rate_kp
     (rad bias per rad/s), yaw_rate_ki (rad bias per rad), max_bias_rad (rad),
-    turn_sign (+1: a positive bias yields a positive yaw rate; -1 otherwise).
-    The defaults are starting points to be tuned in simulation (the paper gives none).
+    turn_sign (+1: a positive bias yields a positive yaw rate; -1 otherwise). Default -1:
+    measured on the simulator (ideal joints, Fig. 17 gait, bias +0.05 rad on every joint:
+    the heading turns at -0.10 rad/s), i.e. bending the tail to the left turns the fish right.
+    The gains are starting points (the paper gives none).
     """
 
     kp: float = 0.4
@@ -63,7 +65,7 @@ class HeadingControllerConfig:
     yaw_rate_kp: float = 0.15
     yaw_rate_ki: float = 0.3
     max_bias_rad: float = 0.25
-    turn_sign: float = 1.0
+    turn_sign: float = -1.0
 
     def validate(self) -> list[str]:
         """Reasons why the configuration is unusable (empty list: usable)."""
@@ -148,3 +150,47 @@ class HeadingController:
         self._integral = min(max(self._integral, lo), hi)
         self._bias = cfg.turn_sign * out
         return self._bias
+
+
+class GyroHeading:
+    """Heading of the head from its gyro alone (the MPU6050 gives no absolute heading).
+
+    psi(t) = integral of r dt (trapezoidal, rad; 0 at the first sample), with r the gyro's
+    z rate (rad/s). The head yaws back and forth at the swing frequency, so the controller
+    uses the mean of psi over the last swing period (``window_s``, s), and the mean yaw rate
+    over it, (psi(t) - psi(t - window)) / window. Gyro bias makes psi drift (bias x time).
+    """
+
+    def __init__(self, window_s: float = 1.0 / 3.0) -> None:
+        self._samples: list = []
+        self._t: Optional[float] = None
+        self._r = 0.0
+        self._psi = 0.0
+        self.window_s = window_s
+
+    def add(self, t: float, yaw_rate: float) -> None:
+        """A gyro sample r (rad/s) at time t (s); older or non-finite samples are ignored."""
+        if not (math.isfinite(t) and math.isfinite(yaw_rate)):
+            return
+        if self._t is not None:
+            if t <= self._t:
+                return
+            self._psi += 0.5 * (self._r + yaw_rate) * (t - self._t)
+        self._t, self._r = t, yaw_rate
+        self._samples.append((t, self._psi))
+        cut = t - self.window_s
+        while len(self._samples) > 2 and self._samples[1][0] <= cut:
+            self._samples.pop(0)
+
+    @property
+    def ready(self) -> bool:
+        return len(self._samples) >= 2
+
+    def mean_heading(self) -> float:
+        """Mean heading (rad) over the last window."""
+        return sum(p for _, p in self._samples) / max(1, len(self._samples))
+
+    def mean_yaw_rate(self) -> float:
+        """Mean yaw rate (rad/s) over the last window."""
+        (t0, p0), (t1, p1) = self._samples[0], self._samples[-1]
+        return (p1 - p0) / (t1 - t0) if t1 > t0 else 0.0

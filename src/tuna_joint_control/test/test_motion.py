@@ -81,3 +81,16 @@ def test_gait_steps_without_overshoot_or_bus_excess():
     # The metric sees a real overshoot: the per-joint loops alone overshoot far more.
     tr_joint = bm.run_motion(bm.STEPS, 40.0, 'closed_loop', 'fast')
     assert max(bm.step_overshoot(tr_joint, bm.STEPS, j) for j in range(3)) > 0.3
+
+
+def test_phase_lags_hold_at_5_hz_35_v():
+    """Item 2: three joints at 5 Hz, 0.3 pi, 35 V: each inter-joint phase difference within
+    0.02 pi of the command with the gait corrector (the per-joint loops alone miss it)."""
+    cfg, corr = bm.gait_corrected()
+    tr = bm.run_motion([(0.0, bm.PHASE_GAIT)], 20.0, bus=35.0,
+                       config=lambda i: cfg(i, 35.0), corrector=corr)
+    lags = bm.phase_lags(tr, 15.0)
+    assert all(abs(x - 0.3 * math.pi) <= 0.02 * math.pi for x in lags), lags
+    assert float(np.max(np.abs(tr.voltage))) <= 35.0
+    tr_joint = bm.run_motion([(0.0, bm.PHASE_GAIT)], 20.0, 'closed_loop', 'fast', bus=35.0)
+    assert max(abs(x - 0.3 * math.pi) for x in bm.phase_lags(tr_joint, 15.0)) > 0.05 * math.pi
