@@ -98,7 +98,23 @@ class _Convergence:
         return True
 
 
-class FftSwingEstimator:
+class _EstimatorBase:
+    """What both estimators report: the latest estimate and whether it has converged."""
+
+    _latest: Optional[SwingEstimate] = None
+
+    @property
+    def latest(self) -> Optional[SwingEstimate]:
+        """Most recent estimate, or None."""
+        return self._latest
+
+    @property
+    def converged(self) -> bool:
+        """True if the latest estimate passed the convergence test."""
+        return self._latest is not None and self._latest.converged
+
+
+class FftSwingEstimator(_EstimatorBase):
     """Group-wise FFT swing estimator ('paper' mode); see the module docstring."""
 
     def __init__(self, sample_rate_hz: float = 100.0, n_samples: int = 1024,
@@ -136,16 +152,6 @@ class FftSwingEstimator:
     def resolution_hz(self) -> float:
         """Bin spacing Fr = Fs / N (Hz)."""
         return self.sample_rate_hz / self.n_samples
-
-    @property
-    def latest(self) -> Optional[SwingEstimate]:
-        """Most recent estimate, or None."""
-        return self._latest
-
-    @property
-    def converged(self) -> bool:
-        """True if the latest estimate passed the convergence test."""
-        return self._latest is not None and self._latest.converged
 
     def reset(self) -> None:
         """Drop the partial group and the convergence history (keep nothing from before)."""
@@ -257,7 +263,7 @@ class _CycleSums:
         self.count += 1
 
 
-class FastSwingEstimator:
+class FastSwingEstimator(_EstimatorBase):
     """Phase-locked least-squares swing estimator ('fast' mode); see the module docstring."""
 
     def __init__(self, periods: int = 1, min_amplitude: float = 1e-3,
@@ -277,16 +283,6 @@ class FastSwingEstimator:
         self._conv = _Convergence(stable_updates, amplitude_tolerance, min_amplitude,
                                   offset_tolerance, phase_tolerance, frequency_tolerance_hz)
         self.reset()
-
-    @property
-    def latest(self) -> Optional[SwingEstimate]:
-        """Most recent estimate, or None."""
-        return self._latest
-
-    @property
-    def converged(self) -> bool:
-        """True if the latest estimate passed the convergence test."""
-        return self._latest is not None and self._latest.converged
 
     def reset(self) -> None:
         """Drop all cycles and the convergence history."""

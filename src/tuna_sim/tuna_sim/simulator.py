@@ -371,15 +371,17 @@ class FishSimulator:
         return self._k * self.dt
 
     # ------------------------------------------------------------------ read-outs
+    def _prescribed_now(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Prescribed joint angles and rates now (ideal joints; zeros for em joints)."""
+        if not self._ideal:
+            return self._zero_tau, self._zero_tau
+        th, thd, _ = self._presc(self.t)
+        return np.asarray(th, dtype=float), np.asarray(thd, dtype=float)
+
     def state(self) -> Tuple[np.ndarray, np.ndarray]:
         """Full generalised coordinates q and speeds u (copies)."""
         if self.uses_kernel:
-            if self._ideal:
-                th, thd, _ = self._presc(self.t)
-                th = np.asarray(th, dtype=float)
-                thd = np.asarray(thd, dtype=float)
-            else:
-                th = thd = self._zero_tau
+            th, thd = self._prescribed_now()
             return fastmodel.full_state(self._y, self.n, self._nb == 3, self._ideal,
                                         self._k_bt, self._k_sc, th, thd)
         q, u = self._full(self.t, self._y)[:2]
@@ -482,12 +484,7 @@ class FishSimulator:
         """Kinematic snapshot (10,), world frame: CoM x, y; head x, y, psi; head tip x, y;
         caudal fin tip x, y (m, rad); head speed along its heading (m/s)."""
         if self.uses_kernel:
-            if self._ideal:
-                th, thd, _ = self._presc(self.t)
-                th = np.asarray(th, dtype=float)
-                thd = np.asarray(thd, dtype=float)
-            else:
-                th = thd = self._zero_tau
+            th, thd = self._prescribed_now()
             return fastmodel.observe(self._y, self.n, self._nb == 3, self._ideal, self._k_bt,
                                      self._k_sc, th, thd)
         q, u = self.state()
