@@ -242,11 +242,19 @@ class Run:
             else:
                 if not start.wait_for_service(timeout_sec=10.0):
                     raise RunFailed('the simulator offers no start service')
-                fut = start.call_async(Trigger.Request())
-                rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
-                if not fut.done() or not fut.result().success:
-                    raise RunFailed('the simulator refused to start: '
-                                    + (fut.result().message if fut.done() else 'no answer'))
+                # The simulator starts once DDS has matched all its endpoints; until then it
+                # answers with what it still waits for.
+                deadline = time.monotonic() + 20.0
+                while True:
+                    fut = start.call_async(Trigger.Request())
+                    rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+                    if fut.done() and fut.result().success:
+                        break
+                    why = fut.result().message if fut.done() else 'no answer'
+                    if time.monotonic() > deadline or not why.startswith('not yet matched'):
+                        raise RunFailed('the simulator refused to start: ' + why)
+                    self.check_processes()
+                    time.sleep(0.05)
             self._follow(node, rclpy)
             # Let the last samples reach the recorder before the nodes go.
             t_end = time.monotonic() + 0.3

@@ -95,13 +95,16 @@ class SimNode(Node):
         self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
         self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
+        self.input_subs = []
         for i in range(1, self.n + 1):
             if self.joint_mode == 'ideal':
-                self.create_subscription(JointReference, names.joint_reference(i),
-                                         lambda m, j=i: self._on_input(j, m), qos.STREAM)
+                self.input_subs.append(self.create_subscription(
+                    JointReference, names.joint_reference(i),
+                    lambda m, j=i: self._on_input(j, m), qos.STREAM))
             else:
-                self.create_subscription(CoilCommand, names.coil_command(i),
-                                         lambda m, j=i: self._on_input(j, m), qos.STREAM)
+                self.input_subs.append(self.create_subscription(
+                    CoilCommand, names.coil_command(i),
+                    lambda m, j=i: self._on_input(j, m), qos.STREAM))
         self.create_service(Trigger, 'sim/start', self._on_start)
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         if self.timing == 'realtime':
@@ -115,10 +118,30 @@ class SimNode(Node):
             self._start()
 
     # ------------------------------------------------------------------ control of the run
+    def _unmatched(self) -> List[str]:
+        """Endpoints of this node that DDS has not yet matched with every peer in the graph.
+
+        The graph (discovery) can list a subscriber before the writer has matched it; a
+        sample published then is lost, so the run starts only when both views agree.
+        """
+        out = []
+        for pub in (self.clock_pub, self.js_pub, self.imu_pub, self.odom_pub):
+            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+                out.append(pub.topic_name)
+        for sub in self.input_subs:
+            if sub.get_publisher_count() < self.count_publishers(sub.topic_name):
+                out.append(sub.topic_name)
+        return out
+
     def _on_start(self, request, response):
         if self.running or self.finished:
             response.success = False
             response.message = 'already started'
+            return response
+        waiting = self._unmatched()
+        if waiting:
+            response.success = False
+            response.message = 'not yet matched: ' + ', '.join(waiting)
             return response
         self._start()
         response.success = True
