@@ -106,11 +106,7 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
         servo_refs = refs
         if corrector is not None:
             corrector.smooth(h)
-            servo_refs = []
-            for r in refs:
-                ang, vel = corrector.corrected(r.joint, r.angle, r.velocity, r.phase,
-                                               r.frequency_hz, r.amplitude)
-                servo_refs.append(replace(r, angle=ang, velocity=vel))
+            servo_refs = corrector.corrected_samples(refs)
         for i in range(n):
             out = ctrls[i].update(t, float(hall[i]), servo_refs[i])
             volts[i] = out.voltage

@@ -39,7 +39,7 @@ The learned part reaches the servo reference through a first-order smoother (smo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Dict, List, Optional, Sequence
 
@@ -308,6 +308,13 @@ class SwingCorrector:
         tau = self._config.smoothing_s
         k = 1.0 if tau <= 0.0 else dt / (tau + dt)
         self._cs = self._cs + k * (self._c - self._cs)
+
+    def corrected_samples(self, refs: Sequence) -> list:
+        """The servo references of all joints: CPG samples (tuna_cpg.cpg.JointReferenceSample)
+        with angle and velocity corrected by :meth:`corrected`, the rest unchanged."""
+        return [replace(r, angle=a, velocity=v) for r, (a, v) in zip(refs, (
+            self.corrected(r.joint, r.angle, r.velocity, r.phase, r.frequency_hz, r.amplitude)
+            for r in refs))]
 
     def corrected(self, joint: int, angle: float, velocity: float, phase: float,
                   frequency_hz: float, amplitude: float) -> tuple[float, float]:

@@ -71,10 +71,21 @@ def _em_stack(cfg: SweepConfig, freq: float, lag: float, n: int):
     cpg = Cpg(CpgConfig(n_joints=n))
     offs = tuple(cfg.offsets) if cfg.offsets is not None else (0.0,) * n
     cpg.set_command(GaitCommand(freq, lag, tuple(cfg.amplitudes), offs, cfg.drive_mode))
+    corrector = None
+    swing_loop = 'joint'
+    if cfg.controller_mode == 'closed_loop':
+        # The graph's closed loop: the cpg's gait-level corrector, offset loops per joint.
+        from tuna_cpg.swing_corrector import SwingCorrector, SwingCorrectorConfig
+        from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR
+        corrector = SwingCorrector(SwingCorrectorConfig(
+            n_joints=n, prior=PRIOR if n == 3 else {},
+            correction_prior=CORRECTION_PRIOR if n == 3 else {}))
+        corrector.set_command(0.0, freq, tuple(cfg.amplitudes))
+        swing_loop = 'gait'
     ctrls = [JointControllerCore(JointControllerConfig(
-        mode=cfg.controller_mode, estimator=cfg.estimator, bus_voltage=cfg.bus_voltage))
-        for _ in range(n)]
-    return cpg, ctrls
+        mode=cfg.controller_mode, estimator=cfg.estimator, bus_voltage=cfg.bus_voltage,
+        swing_loop=swing_loop)) for _ in range(n)]
+    return cpg, ctrls, corrector
 
 
 def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
@@ -106,17 +117,28 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
             theta[k] = sim.joint_angles()
             energy[k] = 0.0
     else:
-        cpg, ctrls = _em_stack(cfg, frequency_hz, lag, n)
+        cpg, ctrls, corr = _em_stack(cfg, frequency_hz, lag, n)
         refs = cpg.sample()
         volts = np.zeros(n)
         mode = cfg.drive_mode
+        last_est = [None] * n
         for k in range(steps):
             now = sim.t
             meas = sim.sensors.hall(sim.joint_angles())
+            servo = refs
+            if corr is not None:
+                corr.smooth(period)
+                servo = corr.corrected_samples(refs)
             for j in range(n):
-                out = ctrls[j].update(now, float(meas[j]), refs[j], now)
+                out = ctrls[j].update(now, float(meas[j]), servo[j], now)
                 volts[j] = out.voltage
                 mode = out.drive_mode
+                est = out.estimate
+                if corr is not None and est is not None and est.t != last_est[j]:
+                    last_est[j] = est.t
+                    corr.add_estimate(j + 1, est.t, est.amplitude, est.phase, est.valid)
+            if corr is not None:
+                corr.update(now)
             sim.step_command(period, volts, mode, COMMAND_DELAY_S)
             refs = cpg.step(period)
             t[k] = sim.t
