@@ -81,7 +81,6 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
     cpg.set_command(first)
     if corrector is not None:
         corrector.set_command(0.0, first.frequency_hz, first.amplitudes)
-    last_est = [math.nan] * n
     if config is None:
         def config(i: int) -> JointControllerConfig:
             return JointControllerConfig(mode=mode, estimator=estimator, bus_voltage=bus)
@@ -111,10 +110,8 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
             out = ctrls[i].update(t, float(hall[i]), servo_refs[i])
             volts[i] = out.voltage
             corr[k, i] = (out.amplitude_correction, out.offset_correction, out.phase_advance)
-            est = out.estimate
-            if corrector is not None and est is not None and est.t != last_est[i]:
-                last_est[i] = est.t
-                corrector.add_estimate(i + 1, est.t, est.amplitude, est.phase, est.valid)
+            if corrector is not None:
+                corrector.add_swing_estimate(i + 1, out.estimate)
         if corrector is not None:
             corrector.update(t)
         t_arr[k] = t

@@ -245,6 +245,8 @@ class SwingCorrector:
         if not math.isfinite(t):
             return
         prev_t = self._prev_t[joint - 1]
+        if prev_t is not None and t == prev_t:
+            return  # the same window again (a controller repeats its latest estimate)
         interval = None if prev_t is None else t - prev_t
         k = self._config.gap_periods
         gap = (interval is not None and self._f is not None and self._f > 0.0
@@ -266,6 +268,12 @@ class SwingCorrector:
         self._est = [None] * self._n
         self._last_r = self._last_y = None
         self._t_change = float(t)
+
+    def add_swing_estimate(self, joint: int, estimate) -> None:
+        """:meth:`add_estimate` from a joint controller's SwingEstimate (None: nothing)."""
+        if estimate is not None:
+            self.add_estimate(joint, estimate.t, estimate.amplitude, estimate.phase,
+                              estimate.valid)
 
     # ----------------------------------------------------------------- stepping
     def update(self, t: float) -> bool:

@@ -121,7 +121,6 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
         refs = cpg.sample()
         volts = np.zeros(n)
         mode = cfg.drive_mode
-        last_est = [None] * n
         for k in range(steps):
             now = sim.t
             meas = sim.sensors.hall(sim.joint_angles())
@@ -133,10 +132,8 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
                 out = ctrls[j].update(now, float(meas[j]), servo[j], now)
                 volts[j] = out.voltage
                 mode = out.drive_mode
-                est = out.estimate
-                if corr is not None and est is not None and est.t != last_est[j]:
-                    last_est[j] = est.t
-                    corr.add_estimate(j + 1, est.t, est.amplitude, est.phase, est.valid)
+                if corr is not None:
+                    corr.add_swing_estimate(j + 1, out.estimate)
             if corr is not None:
                 corr.update(now)
             sim.step_command(period, volts, mode, COMMAND_DELAY_S)
