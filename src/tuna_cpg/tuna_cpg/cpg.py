@@ -241,9 +241,10 @@ def _slowest_chain_mode(n: int) -> float:
     return 2.0 - 2.0 * math.cos(math.pi / n)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class JointReferenceSample:
-    """Reference for one joint at one instant (SI units, rad).
+    """Reference for one joint at one instant (SI units, rad). A plain record, not frozen:
+    several are built per control step, and a frozen one costs about 4x as much to build.
 
     angle theta_i (rad), velocity theta_i' (rad/s), frequency_hz (filtered f, Hz),
     amplitude r_i and offset x_i (current oscillator states, rad), phase phi_i (oscillator
@@ -437,18 +438,20 @@ class Cpg:
         n_sub = self._n_substeps(dt)
         h = dt / n_sub
         s = self._s
-        if self._kernel is not None:
-            s = self._kernel(s, n_sub, h, self._n, self._a, self._w, self._r0,
-                             self._target_r, self._target_x, float(self._target_f),
-                             float(self._target_lag))
-        else:
-            for _ in range(n_sub):
-                k1 = self._deriv(s)
-                k2 = self._deriv(s + 0.5 * h * k1)
-                k3 = self._deriv(s + 0.5 * h * k2)
-                k4 = self._deriv(s + h * k3)
-                s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         n = self._n
+        if self._kernel is not None:
+            # The kernel also wraps the phases (as below, bit for bit).
+            self._s = self._kernel(s, n_sub, h, n, self._a, self._w, self._r0,
+                                   self._target_r, self._target_x, float(self._target_f),
+                                   float(self._target_lag))
+            self._t += dt
+            return self.sample()
+        for _ in range(n_sub):
+            k1 = self._deriv(s)
+            k2 = self._deriv(s + 0.5 * h * k1)
+            k3 = self._deriv(s + 0.5 * h * k2)
+            k4 = self._deriv(s + h * k3)
+            s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         # Wrap each phase: sin() in the coupling is 2 pi periodic, so this changes nothing.
         s[0:n] = (s[0:n] + math.pi) % (2.0 * math.pi) - math.pi
         self._s = s

@@ -50,7 +50,8 @@ def _deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
 
 @njit(cache=True)
 def rk4_substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
-    """``n_sub`` classic RK4 steps of size h (s) from state s; returns the new state."""
+    """``n_sub`` classic RK4 steps of size h (s) from state s; returns the new state with
+    the phases wrapped to [-pi, pi)."""
     m = s.size
     k1 = np.empty(m)
     k2 = np.empty(m)
@@ -71,6 +72,9 @@ def rk4_substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
         _deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k4)
         for q in range(m):
             x[q] = x[q] + (h / 6.0) * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+    # Phases wrapped to [-pi, pi) as Cpg.step does on its numpy path (same float modulo).
+    for i in range(n):
+        x[i] = (x[i] + math.pi) % (2.0 * math.pi) - math.pi
     return x
 
 

@@ -39,11 +39,13 @@ The learned part reaches the servo reference through a first-order smoother (smo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import math
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+
+from tuna_cpg.cpg import JointReferenceSample
 
 __all__ = ['SwingCorrectorConfig', 'SwingCorrector', 'complex_to_real', 'real_to_complex']
 
@@ -144,6 +146,7 @@ class SwingCorrector:
         self._cprior = np.array([cp[f] for f in sorted(cp)], dtype=complex).reshape(-1, self._n)
         self._nominal = (np.array(self._config.nominal_amplitudes, dtype=float)
                          if cp else np.ones(self._n))
+        self._nominal_f = tuple(float(a) for a in self._nominal)
         self._cprior_memo: tuple = (math.nan, None)
         self.reset()
 
@@ -326,9 +329,14 @@ class SwingCorrector:
     def corrected_samples(self, refs: Sequence) -> list:
         """The servo references of all joints: CPG samples (tuna_cpg.cpg.JointReferenceSample)
         with angle and velocity corrected by :meth:`corrected`, the rest unchanged."""
-        return [replace(r, angle=a, velocity=v) for r, (a, v) in zip(refs, (
-            self.corrected(r.joint, r.angle, r.velocity, r.phase, r.frequency_hz, r.amplitude)
-            for r in refs))]
+        out = []
+        for r in refs:
+            a, v = self.corrected(r.joint, r.angle, r.velocity, r.phase, r.frequency_hz,
+                                  r.amplitude)
+            # Built directly: dataclasses.replace costs more than the correction.
+            out.append(JointReferenceSample(a, v, r.frequency_hz, r.amplitude, r.offset,
+                                            r.phase, r.phase_lag_rad, r.drive_mode, r.joint))
+        return out
 
     def corrected(self, joint: int, angle: float, velocity: float, phase: float,
                   frequency_hz: float, amplitude: float) -> tuple[float, float]:
@@ -342,8 +350,10 @@ class SwingCorrector:
         i = joint - 1
         cs = complex(self._cs[i])
         if self._cprior_f.size:
-            prior = complex(self.correction_prior(frequency_hz)[i])
-            cs = cs + prior * amplitude / self._nominal[i]
+            if frequency_hz != self._cprior_memo[0]:
+                self.correction_prior(frequency_hz)  # refreshes the memo
+            prior = complex(self._cprior_memo[1][i])
+            cs = cs + prior * amplitude / self._nominal_f[i]
         s, co = math.sin(phase), math.cos(phase)
         w = 2.0 * math.pi * frequency_hz
         return (angle + cs.real * s + cs.imag * co,

@@ -200,9 +200,10 @@ class JointControllerConfig:
         return reasons
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ControlOutput:
-    """Result of one update.
+    """Result of one update (a plain record, not frozen: one is built per joint and control
+    step, and a frozen one costs about 4x as much to build).
 
     voltage (V, bridge command), drive_mode, estimate (latest SwingEstimate or None),
     amplitude_error / offset_error (rad, commanded minus estimated at the last estimate;
@@ -231,6 +232,8 @@ def _wrap(angle: float) -> float:
 
 
 def _finite(x: Optional[float]) -> bool:
+    if type(x) is float:  # the common case, checked first (called several times per update)
+        return math.isfinite(x)
     return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
 
 

@@ -254,12 +254,21 @@ class _CycleSums:
         self.progress = 0.0
 
     def add(self, t: float, y: float, s: float, c: float, unwrapped: float) -> None:
-        v = (1.0, s, c)
+        # Unrolled sum of v v^T and y v, v = (1, s, c) (the same products as the loops).
         m, b = self._m, self._b
-        for i in range(3):
-            b[i] += y * v[i]
-            for j in range(3):
-                m[3 * i + j] += v[i] * v[j]
+        b[0] += y * 1.0
+        b[1] += y * s
+        b[2] += y * c
+        ss, sc, cc = s * s, s * c, c * c
+        m[0] += 1.0
+        m[1] += s
+        m[2] += c
+        m[3] += s
+        m[4] += ss
+        m[5] += sc
+        m[6] += c
+        m[7] += sc
+        m[8] += cc
         if self.count == 0:
             self.t_first = t
             self.u_first = unwrapped

@@ -306,9 +306,45 @@ class FishSimulator:
         """
         if not 0.0 <= delay <= period:
             raise ValueError('delay must lie in [0, period]')
+        if self.uses_kernel and not self._ideal:
+            self._step_command_kernel(period, voltages, drive_mode, delay)
+            return
         if delay > 0.0:
             self.step(delay, self._volts, self.em.mode)
         self.step(period - delay, voltages, drive_mode)
+
+    def _step_command_kernel(self, period: float, voltages: Optional[Sequence[float]],
+                             drive_mode: str, delay: float) -> None:
+        # step_command straight on the kernel (the sweep's inner loop): the same two
+        # segments as the generic path, without its per-call checks and conversions.
+        h = self.dt
+        n1 = int(round(delay / h))
+        n2 = int(round(period / h)) - n1
+        if (abs(n1 * h - delay) > 1e-9 * max(1.0, delay)
+                or abs((n1 + n2) * h - period) > 1e-9 * max(1.0, period)):
+            raise ValueError('duration must be a non-negative multiple of dt')
+        water = self._nb == 3
+        if n1 > 0:
+            em, jt = self._kernel_joint_tables()
+            self._y = fastmodel.integrate(self._y, n1, h, self.n, water, False, self._k_bt,
+                                          self._k_sc, em, jt, self._volts, self._k_dummy,
+                                          self._energy)
+            self._k += n1
+        if drive_mode != self.em.mode:
+            self.em.set_mode(drive_mode)
+        if voltages is None:
+            self._volts = np.zeros(self.n)
+        else:
+            v = np.asarray(voltages, dtype=float)
+            if v.shape != (self.n,):
+                raise ValueError('expected %d voltages' % self.n)
+            self._volts = self.em.clamp_voltage(v)
+        if n2 > 0:
+            em, jt = self._kernel_joint_tables()
+            self._y = fastmodel.integrate(self._y, n2, h, self.n, water, False, self._k_bt,
+                                          self._k_sc, em, jt, self._volts, self._k_dummy,
+                                          self._energy)
+            self._k += n2
 
     def step(self, duration: float, voltages: Optional[Sequence[float]] = None,
              drive_mode: str = 'cruise', prescribed: PrescribedArg = None) -> None:
@@ -365,7 +401,8 @@ class FishSimulator:
 
     def _kernel_joint_tables(self) -> Tuple[np.ndarray, np.ndarray]:
         key = (self.em.mode, self.em.d)
-        if self._k_key != key:
+        k = self._k_key
+        if k is None or k[0] != key[0] or k[1] is not key[1]:
             self._k_em, self._k_jt = fastmodel.pack_joints(self.em)
             self._k_key = key
         return self._k_em, self._k_jt
