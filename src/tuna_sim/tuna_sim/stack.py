@@ -39,6 +39,7 @@ class ControlStack:
         self.controllers = list(controllers)
         self.corrector = corrector
         self.refs = cpg.sample()
+        self._fed: List[Any] = [None] * len(self.controllers)
 
     @classmethod
     def build(cls, command: Any, controller_mode: str = 'open_loop', estimator: str = 'fast',
@@ -100,7 +101,10 @@ class ControlStack:
             out = ctrl.update(t, None if a is None else float(a), servo[j], t)
             volts[j] = out.voltage
             outputs.append(out)
-            if corr is not None:
+            if corr is not None and out.estimate is not self._fed[j]:
+                # Each estimate once: a controller repeats its latest one every step, which
+                # the corrector would ignore anyway (same window time).
+                self._fed[j] = out.estimate
                 corr.add_swing_estimate(j + 1, out.estimate)
         if corr is not None:
             corr.update(t)
