@@ -27,7 +27,7 @@ except ImportError:  # pragma: no cover - numba is in the pinned requirements
         return wrap
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
     k = 0.25 * a * a
     f = s[5 * n]
@@ -48,7 +48,7 @@ def _deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
     out[5 * n + 3] = k * (tlag - lag) - a * s[5 * n + 3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def rk4_substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
     """``n_sub`` classic RK4 steps of size h (s) from state s; returns the new state with
     the phases wrapped to [-pi, pi)."""

@@ -42,6 +42,10 @@ except ImportError:  # pragma: no cover
             return args[0]
         return lambda f: f
 
+# error_model 'numpy': a float division by zero gives inf / nan as on the numpy path instead
+# of a check before every division (the kernel runs ~25 % faster; results are unchanged).
+_JIT = dict(cache=True, error_model='numpy')
+
 # Rows of the body table BT (nb columns).
 _MASS, _MX, _MY, _MI, _AX, _AY, _KX, _KY, _STEP, _HALF = range(10)
 # Entries of the scalar table S.
@@ -60,7 +64,7 @@ _VISC, _COUL, _TOFF = range(3)
 _N_WS = 25
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def workspace(n):
     """Scratch arrays of one derivative evaluation: (WS, jr, M, 3x3, reduced system), sized
     for the passive fin (n + 4 coordinates); the rigid chain uses the leading n + 3."""
@@ -70,13 +74,13 @@ def workspace(n):
             np.zeros((3, 3)), np.zeros((nq, nq)))
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _n_hinges(n, sc):
     """Hinge coordinates nj: n actuated joints, plus the passive fin's theta_f."""
     return n + 1 if sc[_NF] > 0.0 else n
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _fin_torque(th, thd, sc):
     """Passive fin joint torque (N m): -k theta - c thetadot, plus the stop beyond theta_s."""
     t = -sc[_FJ_K] * th - sc[_FJ_C] * thd
@@ -87,7 +91,7 @@ def _fin_torque(th, thd, sc):
     return t
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _kinematics(q, n, nj, bt, jr, ws):
     """Fill jr (3 nb, nq) with the body-frame partial velocities, ws rows C, S with
     cos/sin phi_b and RX, RY with the body centres (nj hinges: n, or n + 1 with the
@@ -141,7 +145,7 @@ def _kinematics(q, n, nj, bt, jr, ws):
             jr[i0 + 2, 2 + k] = 1.0
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _mass_matrix(n, nj, bt, jr, mm):
     """mm = sum_b J_b^T diag(mx, my, mi) J_b."""
     nb = n + 2
@@ -167,7 +171,7 @@ def _mass_matrix(n, nj, bt, jr, mm):
             mm[i, j] = mm[j, i]
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _forces(n, nj, bt, sc, jr, u, tau, force, qext, ws):
     """Q (nq) and Q_ext on the base (3) as in ChainModel.forces (no user wrench); tau (nj)
     holds the hinge torques (the passive fin's last). The body-frame twists are left in ws
@@ -245,7 +249,7 @@ def _forces(n, nj, bt, sc, jr, u, tau, force, qext, ws):
         qext[j] = acc
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _solve_spd(a, b, m, x):
     """Solve a[:m, :m] x = b[:m] (a symmetric positive definite; a is overwritten)."""
     for j in range(m):
@@ -271,7 +275,7 @@ def _solve_spd(a, b, m, x):
         x[i] = acc / a[i, i]
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _em_joints(n, q, u, cur, temp, volts, em, jt, tau, didt, dtemp):
     """EM electrics/mechanics of the n joints (tau N m, di/dt A/s, dT/dt K/s); returns the
     electrical input power sum_j (L di/dt + R i + k_e thetadot) i (W)."""
@@ -310,7 +314,7 @@ def _em_joints(n, q, u, cur, temp, volts, em, jt, tau, didt, dtemp):
     return power
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _full(y, n, water, ideal, bt, sc, th_p, thd_p, q, u, jr, mm, ws, a):
     """Full q, u (and jr, M at q) from the reduced state; returns psidot."""
     nj = _n_hinges(n, sc)
@@ -386,7 +390,7 @@ def _full(y, n, water, ideal, bt, sc, th_p, thd_p, q, u, jr, mm, ws, a):
     return w
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _solve_partitioned(a, f, nb_, n, thdd, scratch, rhs, x):
     """Ideal joints with the passive fin: solve a[F, F] x = f[F] - a[F, P] thetaddot over the
     free reduced coordinates F = (base 0..nb_-1, fin nb_ + n), P = the n joints nb_.. ."""
@@ -402,7 +406,7 @@ def _solve_partitioned(a, f, nb_, n, thdd, scratch, rhs, x):
     _solve_spd(scratch, rhs, m, x)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p, dy, work):
     """dy/dt of the simulator state (layout of FishSimulator); work from :func:`workspace`."""
     nj = _n_hinges(n, sc)
@@ -510,7 +514,7 @@ def _deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p, dy, w
         dy[nr + 1 + j] = x[1 + j]
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def integrate(y, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energy):
     """``nsteps`` RK4 steps of size h (s) from y; returns the new state (y is not changed).
 
@@ -553,7 +557,7 @@ def integrate(y, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energ
     return yc
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p):
     """dy/dt (for tests against the numpy simulator)."""
     dy = np.empty(y.shape[0])
@@ -561,7 +565,7 @@ def deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p):
     return dy
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def full_state(y, n, water, ideal, bt, sc, th_p, thd_p):
     """Full generalised coordinates q and speeds u of a state."""
     nq = _n_hinges(n, sc) + 3
@@ -572,7 +576,7 @@ def full_state(y, n, water, ideal, bt, sc, th_p, thd_p):
     return q, u
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def observe(y, n, water, ideal, bt, sc, th_p, thd_p):
     """Snapshot (10,): CoM x, y; head x, y, psi; head tip x, y; fin tip x, y; head speed
     along its heading (m, rad, m/s), world frame."""
@@ -610,7 +614,7 @@ def observe(y, n, water, ideal, bt, sc, th_p, thd_p):
     return out
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def chain_dynamics(q, u, tau, n, bt, sc):
     """M(q) (nq, nq), Q(q, u, tau) (nq) and Q_ext on the base (3), as ChainModel; tau (n)
     are the actuated joint torques (the passive fin's is added here)."""
