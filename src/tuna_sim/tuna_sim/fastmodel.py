@@ -558,6 +558,16 @@ def integrate(y, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energ
 
 
 @njit(**_JIT)
+def integrate_command(y, n1, n2, h, n, water, bt, sc, em1, jt1, v1, em2, jt2, v2, presc,
+                      energy):
+    """One control period of EM joints in one call: n1 steps with the joint tables and
+    voltages (em1, jt1, v1) still held from the previous command (its latency), then n2
+    steps with (em2, jt2, v2); as two :func:`integrate` calls."""
+    y1 = integrate(y, n1, h, n, water, False, bt, sc, em1, jt1, v1, presc, energy)
+    return integrate(y1, n2, h, n, water, False, bt, sc, em2, jt2, v2, presc, energy)
+
+
+@njit(**_JIT)
 def deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p):
     """dy/dt (for tests against the numpy simulator)."""
     dy = np.empty(y.shape[0])

@@ -323,13 +323,8 @@ class FishSimulator:
         if (abs(n1 * h - delay) > 1e-9 * max(1.0, delay)
                 or abs((n1 + n2) * h - period) > 1e-9 * max(1.0, period)):
             raise ValueError('duration must be a non-negative multiple of dt')
-        water = self._nb == 3
-        if n1 > 0:
-            em, jt = self._kernel_joint_tables()
-            self._y = fastmodel.integrate(self._y, n1, h, self.n, water, False, self._k_bt,
-                                          self._k_sc, em, jt, self._volts, self._k_dummy,
-                                          self._energy)
-            self._k += n1
+        em1, jt1 = self._kernel_joint_tables()
+        v1 = self._volts
         if drive_mode != self.em.mode:
             self.em.set_mode(drive_mode)
         if voltages is None:
@@ -339,12 +334,11 @@ class FishSimulator:
             if v.shape != (self.n,):
                 raise ValueError('expected %d voltages' % self.n)
             self._volts = self.em.clamp_voltage(v)
-        if n2 > 0:
-            em, jt = self._kernel_joint_tables()
-            self._y = fastmodel.integrate(self._y, n2, h, self.n, water, False, self._k_bt,
-                                          self._k_sc, em, jt, self._volts, self._k_dummy,
-                                          self._energy)
-            self._k += n2
+        em2, jt2 = self._kernel_joint_tables()
+        self._y = fastmodel.integrate_command(self._y, n1, n2, h, self.n, self._nb == 3,
+                                              self._k_bt, self._k_sc, em1, jt1, v1, em2, jt2,
+                                              self._volts, self._k_dummy, self._energy)
+        self._k += n1 + n2
 
     def step(self, duration: float, voltages: Optional[Sequence[float]] = None,
              drive_mode: str = 'cruise', prescribed: PrescribedArg = None) -> None:
