@@ -39,6 +39,18 @@ reflective, finite-difference Jacobian):
     closed loop, its identified swing prior (bench/identify_swing.py) and the motion figures
     of docs/control.md are tuned on the stored joint and would have to be redone with it.
 
+(e) Optional (``--table3-held``), fitted but not stored: can a fluid calibration meet
+    Table III and Fig. 17 at once when the joints hold the commanded gait (what the graph's
+    closed loop does; the ideal joints stand in for it)? Free: cd_axial [0.05, 1.5],
+    cf_lateral [0.8, 2.0] (2.0: a 2-D flat plate broadside), k_lateral [0.5, 1.2], k_lift
+    [0.5, pi], fin c_d0 [0.01, 0.1], k_drag [0.3, 1.0] (C_D(90 deg) up to 2.1) and
+    force_point [0.1, 0.5]; the fin area (Table I) and k_axial (potential theory) stay.
+    Residuals: the 12 Table III speeds / 0.01 m/s (soft-L1 loss, so about an MAE) plus
+    one-sided penalties that hold the Fig. 17 speed and rise inside a window, once for the
+    paper's own figures (0.155-0.165 m/s, rise <= 2.25 s) and once for the edges of the
+    issue's tolerance (0.14-0.18 m/s, rise <= 3 s). Each run prints the parameters (and
+    which sit on a bound), the 12 cells and the Fig. 18 shape check.
+
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
 """
@@ -183,6 +195,63 @@ def fit_prototype(params: FishParams, x0: Sequence[float] = (0.8, 0.06, 0.005)
     return sol.x, sol.fun, sol.nfev
 
 
+HELD_BOUNDS = {'cd_axial': (0.05, 1.5), 'cf_lateral': (0.8, 2.0), 'k_lateral': (0.5, 1.2),
+               'k_lift': (0.5, math.pi), 'c_d0': (0.01, 0.1), 'k_drag': (0.3, 1.0),
+               'force_point': (0.1, 0.5)}
+# Fig. 17 windows of stage (e): (speed lo, speed hi, rise hi), m/s and s.
+HELD_WINDOWS = {'paper (0.16 m/s, ~2 s)': (0.155, 0.165, 2.25),
+                'tolerance edge (0.16 +- 0.02 m/s, rise <= 3 s)': (0.14, 0.18, 3.0)}
+FLUID_FIELDS = ('cd_axial', 'cf_lateral', 'k_lateral')
+
+
+def with_held_fluid(params: FishParams, values: dict) -> FishParams:
+    """Copy with stage (e)'s fluid and fin parameters (a dict name -> value) changed."""
+    fl = {k: v for k, v in values.items() if k in FLUID_FIELDS}
+    fin = {k: v for k, v in values.items() if k not in FLUID_FIELDS}
+    return replace(params, fluid=replace(params.fluid, **fl), fin=replace(params.fin, **fin))
+
+
+def table3_held(params: FishParams, duration: float = 10.0) -> np.ndarray:
+    """Table III cells (2, 6) with the commanded gait held exactly (ideal joints)."""
+    cfg = sweep.SweepConfig(duration=duration, params=params)
+    rows = sweep.run_grid(sorted(TABLE3), LAGS, cfg)
+    return np.array([r['speed_mps'] for r in rows]).reshape(len(TABLE3), len(LAGS))
+
+
+def fit_held(params: FishParams, window: Tuple[float, float, float]) -> Tuple[dict, int]:
+    """Stage (e): least squares of :data:`HELD_BOUNDS` on Table III with the Fig. 17 speed
+    and rise held in ``window``; returns (fitted values, evaluations)."""
+    names = list(HELD_BOUNDS)
+    lo = np.array([HELD_BOUNDS[k][0] for k in names])
+    hi = np.array([HELD_BOUNDS[k][1] for k in names])
+    target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
+    v_lo, v_hi, r_hi = window
+
+    def res(x: Sequence[float]) -> np.ndarray:
+        p = with_held_fluid(params, dict(zip(names, map(float, x))))
+        v, rise = fig17(p)
+        rise = rise if math.isfinite(rise) else 10.0
+        hinge = [(min(v - v_lo, 0.0) + max(v - v_hi, 0.0)) / 0.002,
+                 max(rise - r_hi, 0.0) / 0.1]
+        return np.concatenate([(table3_held(p).ravel() - target) / 0.01, hinge])
+
+    x0 = np.clip([getattr(params.fluid if k in FLUID_FIELDS else params.fin, k)
+                  for k in names], lo + 1e-6, hi - 1e-6)
+    sol = least_squares(res, x0, bounds=(lo, hi), x_scale=hi - lo, diff_step=2e-3,
+                        loss='soft_l1', xtol=1e-4, ftol=1e-5, max_nfev=60)
+    return dict(zip(names, map(float, sol.x))), sol.nfev
+
+
+def fig18_shape_ok(params: FishParams, duration: float = 6.0) -> bool:
+    """Fig. 18's trends on the 5 x 6 grid: speed rises with frequency at every lag and peaks
+    at an interior lag at every frequency."""
+    rows = sweep.run_grid([1, 2, 3, 4, 5], LAGS, sweep.SweepConfig(duration=duration,
+                                                                   params=params))
+    z = np.array([r['speed_mps'] for r in rows]).reshape(5, len(LAGS))
+    best = np.argmax(z, axis=1)
+    return bool(np.all(np.diff(z, axis=0) > 0.0) and np.all((best > 0) & (best < len(LAGS) - 1)))
+
+
 def _show(name: str, z: np.ndarray, ref: np.ndarray) -> None:
     print('%s (rows 1, 3 Hz; columns %s pi):' % (name, ', '.join('%g' % a for a in LAGS)))
     for row in z:
@@ -199,6 +268,9 @@ def main() -> int:
     ap.add_argument('--table3-fit', action='store_true',
                     help='also fit the joint friction and coil constant to Table III with the '
                     "prototype's drive (report only)")
+    ap.add_argument('--table3-held', action='store_true',
+                    help='also fit the fluid to Table III with the gait held, within Fig. 17 '
+                    'windows (report only)')
     a = ap.parse_args()
     pdur = 3.0 if a.quick else a.pivot_duration
     t_start = time.perf_counter()
@@ -257,6 +329,24 @@ def main() -> int:
         print('fitted: k0 x %.3f, viscous %.4f N m s/rad, Coulomb %.4f N m (%d evaluations; '
               'bounds %s .. %s)' % (xj[0], xj[1], xj[2], nfj, PROTO_BOUNDS[0], PROTO_BOUNDS[1]))
         _show('after', rj.reshape(ref3.shape) + ref3, ref3)
+    if a.table3_held:
+        print('\n== (e) Table III with the gait held (ideal joints), fluid fit within Fig. 17 '
+              'windows (report only) ==')
+        ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
+        _show('stored fluid', table3_held(fitted), ref3)
+        for label, window in HELD_WINDOWS.items():
+            xh, nfh = fit_held(fitted, window)
+            p = with_held_fluid(fitted, xh)
+            v, rise = fig17(p)
+            on = [k for k, x in xh.items()
+                  if min(x - HELD_BOUNDS[k][0], HELD_BOUNDS[k][1] - x)
+                  < 1e-3 * (HELD_BOUNDS[k][1] - HELD_BOUNDS[k][0])]
+            print('Fig. 17 window %s (%d evaluations):' % (label, nfh))
+            print('  ' + ', '.join('%s %.4g' % kv for kv in xh.items()))
+            print('  on a bound: %s' % (', '.join(on) or 'none'))
+            print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'
+                  % (v, rise, 'holds' if fig18_shape_ok(p) else 'fails'))
+            _show('  Table III', table3_held(p), ref3)
     print('\nruntime %.1f s' % (time.perf_counter() - t_start))
     return 0
 
