@@ -45,11 +45,11 @@ reflective, finite-difference Jacobian):
     cf_lateral [0.8, 2.0] (2.0: a 2-D flat plate broadside), k_lateral [0.5, 1.2], k_lift
     [0.5, pi], fin c_d0 [0.01, 0.1], k_drag [0.3, 1.0] (C_D(90 deg) up to 2.1) and
     force_point [0.1, 0.5]; the fin area (Table I) and k_axial (potential theory) stay.
-    Residuals: the 12 Table III speeds / 0.01 m/s (soft-L1 loss, so about an MAE) plus
-    one-sided penalties that hold the Fig. 17 speed and rise inside a window, once for the
-    paper's own figures (0.155-0.165 m/s, rise <= 2.25 s) and once for the edges of the
-    issue's tolerance (0.14-0.18 m/s, rise <= 3 s). Each run prints the parameters (and
-    which sit on a bound), the 12 cells and the Fig. 18 shape check.
+    Residuals: the 12 Table III speeds / 0.01 m/s (soft-L1 loss, so about an MAE) plus the
+    Fig. 17 speed and rise against a target, for three targets from the paper's figures
+    (0.16 m/s, 2 s) to the edge of the tolerance (0.14 m/s, 3 s): the trade-off between the
+    two figures. Each prints the parameters (and which sit on a bound), the 12 cells and the
+    Fig. 18 shape check.
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
@@ -198,9 +198,10 @@ def fit_prototype(params: FishParams, x0: Sequence[float] = (0.8, 0.06, 0.005)
 HELD_BOUNDS = {'cd_axial': (0.05, 1.5), 'cf_lateral': (0.8, 2.0), 'k_lateral': (0.5, 1.2),
                'k_lift': (0.5, math.pi), 'c_d0': (0.01, 0.1), 'k_drag': (0.3, 1.0),
                'force_point': (0.1, 0.5)}
-# Fig. 17 windows of stage (e): (speed lo, speed hi, rise hi), m/s and s.
-HELD_WINDOWS = {'paper (0.16 m/s, ~2 s)': (0.155, 0.165, 2.25),
-                'tolerance edge (0.16 +- 0.02 m/s, rise <= 3 s)': (0.14, 0.18, 3.0)}
+# Fig. 17 targets of stage (e): (speed m/s, 90 % rise s).
+HELD_TARGETS = {"the paper's figures": (0.16, 2.0),
+                'the speed tolerance, a slower rise': (0.15, 2.5),
+                'the edge of the tolerance': (0.14, 3.0)}
 FLUID_FIELDS = ('cd_axial', 'cf_lateral', 'k_lateral')
 
 
@@ -218,28 +219,53 @@ def table3_held(params: FishParams, duration: float = 10.0) -> np.ndarray:
     return np.array([r['speed_mps'] for r in rows]).reshape(len(TABLE3), len(LAGS))
 
 
-def fit_held(params: FishParams, window: Tuple[float, float, float]) -> Tuple[dict, int]:
+# Starts of stage (e): the stored fluid, and a drag-dominated fin (weaker lift, broadside
+# plate drag, broad body) near where an earlier multi-start search ended.
+HELD_STARTS = ({}, {'cd_axial': 0.6, 'cf_lateral': 1.9, 'k_lateral': 1.0, 'k_lift': 1.7,
+                    'c_d0': 0.09, 'k_drag': 0.95, 'force_point': 0.45})
+
+
+def fit_held(params: FishParams, fig17_target: Tuple[float, float]
+             ) -> Tuple[dict, int, float]:
     """Stage (e): least squares of :data:`HELD_BOUNDS` on Table III with the Fig. 17 speed
-    and rise held in ``window``; returns (fitted values, evaluations)."""
+    and rise pulled onto ``fig17_target`` (weights raised in a second pass; from each of
+    :data:`HELD_STARTS`); returns (values, evaluations, Table III MAE) of the start that
+    ends nearest the target, ties broken by the MAE."""
     names = list(HELD_BOUNDS)
     lo = np.array([HELD_BOUNDS[k][0] for k in names])
     hi = np.array([HELD_BOUNDS[k][1] for k in names])
     target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
-    v_lo, v_hi, r_hi = window
+    v_t, r_t = fig17_target
+    seen = {}
 
-    def res(x: Sequence[float]) -> np.ndarray:
-        p = with_held_fluid(params, dict(zip(names, map(float, x))))
-        v, rise = fig17(p)
-        rise = rise if math.isfinite(rise) else 10.0
-        hinge = [(min(v - v_lo, 0.0) + max(v - v_hi, 0.0)) / 0.002,
-                 max(rise - r_hi, 0.0) / 0.1]
-        return np.concatenate([(table3_held(p).ravel() - target) / 0.01, hinge])
+    def evaluate(x: Sequence[float]) -> Tuple[np.ndarray, float, float]:
+        key = tuple(np.round(x, 12))
+        if key not in seen:
+            p = with_held_fluid(params, dict(zip(names, map(float, x))))
+            v, rise = fig17(p)
+            seen[key] = (table3_held(p).ravel() - target, v,
+                         rise if math.isfinite(rise) else 10.0)
+        return seen[key]
 
-    x0 = np.clip([getattr(params.fluid if k in FLUID_FIELDS else params.fin, k)
-                  for k in names], lo + 1e-6, hi - 1e-6)
-    sol = least_squares(res, x0, bounds=(lo, hi), x_scale=hi - lo, diff_step=2e-3,
-                        loss='soft_l1', xtol=1e-4, ftol=1e-5, max_nfev=60)
-    return dict(zip(names, map(float, sol.x))), sol.nfev
+    def res(x: Sequence[float], sv: float, sr: float) -> np.ndarray:
+        z, v, rise = evaluate(x)
+        return np.concatenate([z / 0.01, [(v - v_t) / sv, (rise - r_t) / sr]])
+
+    best, nfev = None, 0
+    stored = {k: getattr(params.fluid if k in FLUID_FIELDS else params.fin, k) for k in names}
+    for start in HELD_STARTS:
+        x = np.clip([{**stored, **start}[k] for k in names], lo + 1e-6, hi - 1e-6)
+        for sv, sr in ((4e-3, 0.2), (1e-3, 0.05)):
+            sol = least_squares(res, x, args=(sv, sr), bounds=(lo, hi), x_scale=hi - lo,
+                                diff_step=2e-3, loss='soft_l1', xtol=1e-4, ftol=1e-5,
+                                max_nfev=40)
+            x, nfev = sol.x, nfev + sol.nfev
+        z, v, rise = evaluate(x)
+        miss = round(max(abs(v - v_t) / 0.002, abs(rise - r_t) / 0.1))  # 0: on target
+        mae = float(np.mean(np.abs(z)))
+        if best is None or (miss, mae) < (best[0], best[2]):
+            best = (miss, dict(zip(names, map(float, x))), mae)
+    return best[1], nfev, best[2]
 
 
 def fig18_shape_ok(params: FishParams, duration: float = 6.0) -> bool:
@@ -269,8 +295,8 @@ def main() -> int:
                     help='also fit the joint friction and coil constant to Table III with the '
                     "prototype's drive (report only)")
     ap.add_argument('--table3-held', action='store_true',
-                    help='also fit the fluid to Table III with the gait held, within Fig. 17 '
-                    'windows (report only)')
+                    help='also fit the fluid to Table III with the gait held, at three Fig. 17 '
+                    'targets (report only)')
     a = ap.parse_args()
     pdur = 3.0 if a.quick else a.pivot_duration
     t_start = time.perf_counter()
@@ -330,18 +356,19 @@ def main() -> int:
               'bounds %s .. %s)' % (xj[0], xj[1], xj[2], nfj, PROTO_BOUNDS[0], PROTO_BOUNDS[1]))
         _show('after', rj.reshape(ref3.shape) + ref3, ref3)
     if a.table3_held:
-        print('\n== (e) Table III with the gait held (ideal joints), fluid fit within Fig. 17 '
-              'windows (report only) ==')
+        print('\n== (e) Table III with the gait held (ideal joints), fluid fit at Fig. 17 '
+              'targets (report only) ==')
         ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
         _show('stored fluid', table3_held(fitted), ref3)
-        for label, window in HELD_WINDOWS.items():
-            xh, nfh = fit_held(fitted, window)
+        for label, target in HELD_TARGETS.items():
+            xh, nfh, _ = fit_held(fitted, target)
             p = with_held_fluid(fitted, xh)
             v, rise = fig17(p)
             on = [k for k, x in xh.items()
                   if min(x - HELD_BOUNDS[k][0], HELD_BOUNDS[k][1] - x)
                   < 1e-3 * (HELD_BOUNDS[k][1] - HELD_BOUNDS[k][0])]
-            print('Fig. 17 window %s (%d evaluations):' % (label, nfh))
+            print('Fig. 17 held near %s, %.2f m/s and %.1f s (%d evaluations):'
+                  % (label, target[0], target[1], nfh))
             print('  ' + ', '.join('%s %.4g' % kv for kv in xh.items()))
             print('  on a bound: %s' % (', '.join(on) or 'none'))
             print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'

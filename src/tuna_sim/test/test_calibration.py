@@ -65,3 +65,20 @@ def test_table3_with_the_prototype_drive_and_fitted_joint_friction() -> None:
           % (mae, mae_stored, np.round(fitted, 3)))
     assert mae <= 0.02
     assert mae_stored > 0.05
+
+
+def test_table3_held_stage_sets_fluid_and_fin_and_runs_the_held_gait() -> None:
+    """Stage (e) of scripts/calibrate_sim.py (report only): its parameters land in the right
+    dataclasses and its Table III cells are the ideal-joint sweep's speeds."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
+    import calibrate_sim as cal
+    values = {'cd_axial': 0.7, 'cf_lateral': 1.9, 'k_lateral': 0.8, 'k_lift': 1.7,
+              'c_d0': 0.09, 'k_drag': 0.9, 'force_point': 0.3}
+    assert set(values) == set(cal.HELD_BOUNDS)
+    p = cal.with_held_fluid(FishParams(), values)
+    got = {k: getattr(p.fluid if k in cal.FLUID_FIELDS else p.fin, k) for k in values}
+    assert got == values
+    assert p.fin.area == FishParams().fin.area and p.fluid.k_axial == FishParams().fluid.k_axial
+    z = cal.table3_held(p, duration=2.0)
+    one = sweep.run_cell(3.0, 0.3, sweep.SweepConfig(duration=2.0, params=p))['speed_mps']
+    assert z.shape == (2, 6) and z[1, 3] == one
