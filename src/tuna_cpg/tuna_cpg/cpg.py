@@ -395,6 +395,7 @@ class Cpg:
     def _update_targets(self) -> None:
         c = self._cmd
         self._target_r = np.array(c.amplitudes, dtype=float)
+        self._target_r_max = max(self._target_r.tolist())
         self._target_x = np.array(c.offsets, dtype=float) + self._bias
         self._target_f = c.frequency_hz
         self._target_lag = c.phase_lag_rad
@@ -425,15 +426,15 @@ class Cpg:
 
     def _n_substeps(self, dt: float) -> int:
         n = self._n
-        r_max = max(max(abs(v) for v in self._s[n:2 * n].tolist()),
-                    max(self._target_r.tolist()))
+        r_max = max(max(map(abs, self._s[n:2 * n].tolist())), self._target_r_max)
         rate = max(self._a, self._lam_max * self._w * (r_max + self._r0))
         h = min(self._config.max_substep_s, 0.5 / rate)
         return max(1, int(math.ceil(dt / h - 1e-9)))
 
     def step(self, dt: float) -> list[JointReferenceSample]:
         """Advance by dt (s) with RK4 substeps and return the references at the new time."""
-        if not (_finite_number(dt) and dt > 0.0):
+        if not (type(dt) is float and 0.0 < dt < math.inf) and \
+                not (_finite_number(dt) and dt > 0.0):
             raise ValueError('dt must be finite and > 0, got %r' % (dt,))
         n_sub = self._n_substeps(dt)
         h = dt / n_sub

@@ -65,3 +65,16 @@ def test_imu_measures_head_motion() -> None:
     q0, u0 = sim.state()
     acc = sim.accelerations()
     assert np.all(np.isfinite(acc))
+
+
+def test_hall_float_path_matches_numpy_and_passes_nan_through() -> None:
+    # The plain-float path for a few joints gives numpy's values bit for bit; NaN and inf
+    # (a diverged state) come out as they went in instead of raising.
+    theta = np.random.default_rng(3).uniform(-0.6, 0.6, (200, 3))
+    a, b = SensorModel(SensorParams(), 5), SensorModel(SensorParams(), 5)
+    for row in theta:
+        z = b.rng.standard_normal(3)
+        ref = b.res * np.round((row + b.p.hall_noise * z) / b.res)
+        assert np.array_equal(a.hall(row), ref)
+    out = a.hall(np.array([0.1, np.nan, np.inf]))
+    assert np.isfinite(out[0]) and np.isnan(out[1]) and out[2] == np.inf

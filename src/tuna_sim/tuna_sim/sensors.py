@@ -47,8 +47,17 @@ class SensorModel:
 
     def hall(self, theta: np.ndarray) -> np.ndarray:
         """Quantised noisy joint angles (rad)."""
-        noisy = theta + self.p.hall_noise * self.rng.standard_normal(theta.shape)
-        return self.res * np.round(noisy / self.res)
+        z = self.rng.standard_normal(np.shape(theta))
+        if z.ndim == 1 and z.size <= 8:
+            # A few joints as plain floats (numpy's per-call cost dominates on a handful of
+            # elements); round() and np.round both round half to even: the same values.
+            res, sigma = self.res, self.p.hall_noise
+            try:
+                return np.array([res * round((float(t) + sigma * float(e)) / res)
+                                 for t, e in zip(theta, z)])
+            except (ValueError, OverflowError):
+                pass  # a NaN or inf angle: numpy's path below passes it through
+        return self.res * np.round((theta + self.p.hall_noise * z) / self.res)
 
     def gyro(self, omega: float) -> float:
         """Gyro z reading (rad/s)."""
