@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from tuna_joint_control.controller import (ControlOutput, JointControllerConfig,
-                                           JointControllerCore, ServoGains)
+from tuna_joint_control.controller import (advance_reference, ControlOutput,
+                                           JointControllerConfig, JointControllerCore,
+                                           ServoGains)
 from tuna_joint_control.pid import PidGains
 
 AMP = math.radians(6.0)
@@ -211,3 +212,27 @@ def test_drive_mode_passthrough_and_time_checks():
 def test_invalid_config_refused(kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
         JointControllerCore(JointControllerConfig(**kwargs))
+
+
+def test_advance_reference_moves_the_corrected_swing_along_its_sinusoid() -> None:
+    # A servo reference with the gait corrector's part folded in:
+    # theta = x + (A + a) sin(phi) + b cos(phi); moved by dt it must be the same sinusoid
+    # at phi + w dt (the nominal-amplitude-only advance missed |a + ib| w dt).
+    x, amp, a, b, f = 0.02, 0.12, -0.09, -0.13, 3.0
+    w = 2.0 * math.pi * f
+
+    def sample(phi):
+        return (x + (amp + a) * math.sin(phi) + b * math.cos(phi),
+                w * ((amp + a) * math.cos(phi) - b * math.sin(phi)))
+
+    for phi, dt in ((0.3, 0.004), (-2.9, 0.009), (3.1, -0.006), (1.0, 0.0)):
+        ang, vel = sample(phi)
+        got = advance_reference(ang, vel, x, f, phi, dt)
+        want = sample(phi + w * dt)
+        assert abs(got[0] - want[0]) < 1e-12 and abs(got[1] - want[1]) < 1e-10
+        assert abs(math.remainder(got[2] - (phi + w * dt), 2.0 * math.pi)) < 1e-12
+        assert -math.pi <= got[2] < math.pi
+    # An uncorrected swing: x + A sin(phi + w dt), as before; no frequency: a straight line.
+    got = advance_reference(x + amp * math.sin(0.5), amp * w * math.cos(0.5), x, f, 0.5, 0.01)
+    assert abs(got[0] - (x + amp * math.sin(0.5 + w * 0.01))) < 1e-12
+    assert advance_reference(0.1, 0.2, 0.0, 0.0, 0.4, 0.5) == (0.1 + 0.2 * 0.5, 0.2, 0.4)

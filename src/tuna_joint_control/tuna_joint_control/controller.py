@@ -231,6 +231,29 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def advance_reference(angle: float, velocity: float, offset: float, frequency_hz: float,
+                      phase: float, dt: float) -> tuple[float, float, float]:
+    """A reference sample moved dt (s) along its sinusoid: (angle rad, velocity rad/s,
+    phase rad wrapped to [-pi, pi)).
+
+    The swing phasor (theta - x, theta' / w), w = 2 pi f, is rotated by w dt:
+
+      theta(t + dt)  = x + (theta - x) cos(w dt) + (theta' / w) sin(w dt)
+      theta'(t + dt) = -w (theta - x) sin(w dt) + theta' cos(w dt)
+
+    so a swing correction folded into angle and velocity (the gait corrector's) moves with
+    the sample; for an uncorrected steady swing theta = x + A sin(phi) this is
+    x + A sin(phi + w dt). Near w = 0: theta + theta' dt.
+    """
+    w = 2.0 * math.pi * frequency_hz
+    if not w > 1e-9:
+        return angle + velocity * dt, velocity, phase
+    d = w * dt
+    c, s = math.cos(d), math.sin(d)
+    y = angle - offset
+    return (offset + y * c + velocity / w * s, -w * y * s + velocity * c, _wrap(phase + d))
+
+
 def _finite(x: Optional[float]) -> bool:
     if type(x) is float:  # the common case, checked first (called several times per update)
         return math.isfinite(x)

@@ -8,9 +8,9 @@ One instance per joint (parameter joint_index). Pairing of joint states and CPG 
   command with that stamp, so in lockstep the simulator gets exactly one answer per step.
 - latest (wall time, e.g. the hbridge backend, where the board stamps the joint states and
   the CPG runs on its own timer): the core runs on every joint state with the newest
-  reference advanced along its oscillation to the state's stamp (phase + 2 pi f dt; angle
-  and velocity moved by the same change of the sinusoid); the command carries the joint
-  state's stamp. A reference further than stale_timeout from the state gives 0 V.
+  reference advanced along its oscillation to the state's stamp (its swing, corrections
+  included, rotated by 2 pi f dt: controller.advance_reference); the command carries the
+  joint state's stamp. A reference further than stale_timeout from the state gives 0 V.
 
 If no joint state has arrived for stale_timeout of ROS time it commands 0 V and says so.
 """
@@ -29,8 +29,8 @@ from tuna_common.params import declare
 from tuna_cpg.cpg import JointReferenceSample
 from tuna_msgs.msg import CoilCommand, JointReference, SwingEstimate
 
-from .controller import (default_outer_gains, JointControllerConfig, JointControllerCore,
-                         ServoGains)
+from .controller import (advance_reference, default_outer_gains, JointControllerConfig,
+                         JointControllerCore, ServoGains)
 
 MAX_PENDING = 200  # unmatched stamps kept while waiting for the other input
 
@@ -171,11 +171,9 @@ class JointControllerNode(Node):
         moves the reference along its sinusoid (pairing latest)."""
         ref_angle, ref_velocity, ref_phase = ref.angle, ref.velocity, ref.phase
         if advance:
-            w = 2.0 * math.pi * ref.frequency
-            ph = ref_phase + w * advance
-            ref_angle += ref.amplitude * (math.sin(ph) - math.sin(ref_phase))
-            ref_velocity += ref.amplitude * w * (math.cos(ph) - math.cos(ref_phase))
-            ref_phase = (ph + math.pi) % (2.0 * math.pi) - math.pi
+            # The whole swing moves, the gait corrector's part included.
+            ref_angle, ref_velocity, ref_phase = advance_reference(
+                ref_angle, ref_velocity, ref.offset, ref.frequency, ref_phase, advance)
         stamp = ref.header.stamp if stamp is None else stamp
         r = JointReferenceSample(
             angle=ref_angle, velocity=ref_velocity, frequency_hz=ref.frequency,
