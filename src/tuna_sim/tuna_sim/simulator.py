@@ -325,6 +325,15 @@ class FishSimulator:
             raise ValueError('duration must be a non-negative multiple of dt')
         em1, jt1 = self._kernel_joint_tables()
         v1 = self._volts
+        self._set_command(voltages, drive_mode)
+        em2, jt2 = self._kernel_joint_tables()
+        self._y = fastmodel.integrate_command(self._y, n1, n2, h, self.n, self._nb == 3,
+                                              self._k_bt, self._k_sc, em1, jt1, v1, em2, jt2,
+                                              self._volts, self._k_dummy, self._energy)
+        self._k += n1 + n2
+
+    def _set_command(self, voltages: Optional[Sequence[float]], drive_mode: str) -> None:
+        """Hold the bridge command: drive mode and voltages clamped to +-v_bus (None: 0 V)."""
         if drive_mode != self.em.mode:
             self.em.set_mode(drive_mode)
         if voltages is None:
@@ -334,11 +343,6 @@ class FishSimulator:
             if v.shape != (self.n,):
                 raise ValueError('expected %d voltages' % self.n)
             self._volts = self.em.clamp_voltage(v)
-        em2, jt2 = self._kernel_joint_tables()
-        self._y = fastmodel.integrate_command(self._y, n1, n2, h, self.n, self._nb == 3,
-                                              self._k_bt, self._k_sc, em1, jt1, v1, em2, jt2,
-                                              self._volts, self._k_dummy, self._energy)
-        self._k += n1 + n2
 
     def step(self, duration: float, voltages: Optional[Sequence[float]] = None,
              drive_mode: str = 'cruise', prescribed: PrescribedArg = None) -> None:
@@ -361,15 +365,7 @@ class FishSimulator:
                 th, thd, thdd = prescribed
                 self._presc = held_prescription(self.t, th, thd, thdd)
         else:
-            if drive_mode != self.em.mode:
-                self.em.set_mode(drive_mode)
-            if voltages is None:
-                self._volts = np.zeros(self.n)
-            else:
-                v = np.asarray(voltages, dtype=float)
-                if v.shape != (self.n,):
-                    raise ValueError('expected %d voltages' % self.n)
-                self._volts = self.em.clamp_voltage(v)
+            self._set_command(voltages, drive_mode)
         if nsteps == 0:
             return
         if self.uses_kernel:
