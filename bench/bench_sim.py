@@ -1,7 +1,9 @@
 """Simulator benchmarks: wall time, real-time factor, step-size convergence, joint-count
-scaling, grid time and the numpy-vs-kernel ratio, all measured in this one run.
+scaling, grid time, the numpy-vs-kernel ratio and the simulator node's real-time factor in
+the running graph (a `tuna run`; needs the built workspace, skip with --no-graph), all
+measured in this one run.
 
-    scripts/with-env python bench/bench_sim.py [--quick]
+    scripts/with-env python bench/bench_sim.py [--quick] [--no-graph]
 
 Every figure is printed with what it was measured on; nothing is asserted. The machine may be
 shared: run it twice and compare before trusting a ratio.
@@ -10,10 +12,13 @@ shared: run it twice and compare before trusting a ratio.
 import argparse
 import math
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim'))
 
@@ -55,6 +60,7 @@ def ideal_speed(dt: float, duration: float = 10.0) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument('--quick', action='store_true', help='shorter runs')
+    ap.add_argument('--no-graph', action='store_true', help='skip the run of the graph')
     a = ap.parse_args()
     dur = 2.0 if a.quick else 10.0
     print('load average at start: %.2f %.2f %.2f (2 cores)' % os.getloadavg())
@@ -98,8 +104,37 @@ def main() -> int:
             joints, '' if joints == 'ideal' else ', CPG + 3 controllers (%s%s)' % (
                 mode, ', gait corrector' if mode == 'closed_loop' else ''),
             time.perf_counter() - t0))
+    if not a.no_graph:
+        graph_run(dur)
     print('load average at end: %.2f %.2f %.2f' % os.getloadavg())
     return 0
+
+
+def graph_run(duration: float) -> None:
+    """`tuna run` (lockstep, EM joints, the default closed loop) and the simulator node's
+    speed from the run summary (its final diagnostics in the recording)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    print('\n== the simulator node in the running graph (tuna run, lockstep, %g s) ==' % duration)
+    env = {k: v for k, v in os.environ.items() if k != 'TUNA_DEV'}
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    with tempfile.TemporaryDirectory() as tmp:
+        p = subprocess.run([os.path.join(root, 'tuna'), 'run', '--duration', str(duration),
+                            '--name', 'bench', '--runs-dir', tmp, '--no-status',
+                            '--domain-id', str(100 + os.getpid() % 50)],
+                           env=env, capture_output=True, text=True)
+        path = os.path.join(tmp, 'bench', 'summary.yaml')
+        if p.returncode != 0 or not os.path.isfile(path):
+            print('the run failed (exit %d): %s' % (p.returncode, p.stderr.strip()[-300:]))
+            return
+        with open(path, encoding='utf-8') as f:
+            s = yaml.safe_load(f)
+        with open(os.path.join(tmp, 'bench', 'config.yaml'), encoding='utf-8') as f:
+            dt = yaml.safe_load(f)['sim']['dt']
+    print('real-time factor in the graph %.2f (simulated over wall time since the start); '
+          'physics alone %.0f (simulated over the time spent integrating, dt %g s); whole '
+          'command incl. start-up %.1f s' % (s.get('sim_real_time_factor', math.nan),
+                                             s.get('sim_physics_real_time_factor', math.nan),
+                                             dt, s.get('wall_time_s', math.nan)))
 
 
 if __name__ == '__main__':

@@ -45,6 +45,11 @@ def test_run_leaves_a_complete_run_folder(default_run):
         assert f'{node}.log' in logs
     cfg = yaml.safe_load(open(os.path.join(run_dir, 'config.yaml')))
     assert cfg['duration'] == 3.0 and cfg['name'] == 'base'
+    # The simulator's speed in the graph, from its final status in the recording: lockstep is
+    # bound by the messaging, so the physics alone runs faster than the graph.
+    s = yaml.safe_load(open(os.path.join(run_dir, 'summary.yaml')))
+    assert 0.0 < s['sim_real_time_factor'] < s['sim_physics_real_time_factor']
+    assert 'simulator speed' in p.stdout
 
 
 def test_recording_opens_with_rosbags_at_expected_rates(default_run):

@@ -40,6 +40,7 @@ class RunData:
     coil_t: Dict[int, np.ndarray] = field(default_factory=dict)
     coil_v: Dict[int, np.ndarray] = field(default_factory=dict)
     estimates: Dict[int, list] = field(default_factory=dict)
+    sim_status: Dict[str, str] = field(default_factory=dict)  # the simulator's last values
 
 
 def load_run(path: str, namespace: str = '/tuna') -> RunData:
@@ -75,6 +76,10 @@ def load_run(path: str, namespace: str = '/tuna') -> RunData:
         d.coil_v[i] = np.array([c.voltage for c in coils])
         d.estimates[i] = _decode(by_topic.get(f'{ns}/joint{i}/swing_estimate', []),
                                  'tuna_msgs/msg/SwingEstimate')
+    for arr in _decode(by_topic.get('/diagnostics', []), 'diagnostic_msgs/msg/DiagnosticArray'):
+        for st in arr.status:
+            if st.name == f'{ns}/sim':
+                d.sim_status = {kv.key: kv.value for kv in st.values}
     return d
 
 
@@ -123,6 +128,11 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
                 row['phase_lag_pi'] = phase_lag(fits[i - 1].phase, fit.phase) / math.pi
             joints.append(row)
     out['joints'] = joints
+    for key in ('real_time_factor', 'physics_real_time_factor'):
+        try:
+            out['sim_' + key] = float(d.sim_status[key])
+        except (KeyError, ValueError):
+            pass
     return out
 
 
@@ -136,6 +146,10 @@ def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
     sp = s.get('mean_speed_mps', float('nan'))
     lines.append(f'mean speed        {sp:.4f} m/s over the second half'
                  + (f' ({sp / 0.45:.3f} body lengths/s)' if sp == sp else ''))
+    if 'sim_real_time_factor' in s:
+        lines.append(f'simulator speed   {s["sim_real_time_factor"]:.2f}x real time in the graph'
+                     + (f', physics alone {s["sim_physics_real_time_factor"]:.0f}x'
+                        if 'sim_physics_real_time_factor' in s else ''))
     if 'heading_rad' in s:
         lines.append(f'heading           {s["heading_rad"]:+.3f} rad (mean of the last second)')
     if s['joints']:

@@ -16,6 +16,12 @@ advancing at `duration` (0: never).
 `fin_damping`). The fin joint is not actuated and not sensed on the robot, so joint_states
 keeps the n actuated joints (the controllers and the run summary expect exactly those); the
 fin angle is reported in the sim diagnostics (`fin_angle_rad`).
+
+The diagnostics also give the run's speed (measurements, not control, so on the wall clock):
+`real_time_factor`, simulated time over wall time since the start (in lockstep bound by the
+graph's messaging), and `physics_real_time_factor`, simulated time over the wall time spent
+integrating (the simulator core's own cost inside the node). A status is also published when
+the run reaches its end, so the recording holds the final figures.
 """
 
 import dataclasses
@@ -103,6 +109,9 @@ class SimNode(Node):
         self.k = 0
         self.running = False
         self.finished = False
+        self._wall_start: Optional[float] = None
+        self._wall_end: Optional[float] = None
+        self._physics_s = 0.0
         self.inputs: Dict[int, Dict[int, object]] = {}
         self.latest: Dict[int, object] = {}
         self.drive_mode = 'cruise'
@@ -168,6 +177,7 @@ class SimNode(Node):
 
     def _start(self) -> None:
         self.running = True
+        self._wall_start = time.monotonic()
         self._publish_state()
         self.get_logger().info(f'simulation started: {self.timing}, joints {self.joint_mode}')
 
@@ -201,19 +211,36 @@ class SimNode(Node):
     def _advance(self, inputs: List[Optional[object]]) -> None:
         h = self.period_ns * 1e-9
         if self.joint_mode == 'ideal':
-            self.sim.step(h, prescribed=self._prescription(inputs))
+            presc = self._prescription(inputs)
+            t0 = time.perf_counter()
+            self.sim.step(h, prescribed=presc)
         else:
             volts = np.array([0.0 if m is None or not m.enable or not math.isfinite(m.voltage)
                               else m.voltage for m in inputs])
             modes = [m.drive_mode for m in inputs if m is not None]
             mode = names.drive_mode_name(max(modes)) if modes else 'cruise'
+            t0 = time.perf_counter()
             self.sim.step_command(h, volts, mode, self.delay)
+        self._physics_s += time.perf_counter() - t0
         self.k += 1
         self._publish_state()
         if self.duration > 0 and self._t_ns() >= int(round(self.duration * 1e9)):
             self.finished = True
             self.running = False
-            self.get_logger().info(f'reached the end of the run at t = {self._t_ns() / 1e9} s')
+            self._wall_end = time.monotonic()
+            rtf, phys = self._speed()
+            self.get_logger().info(f'reached the end of the run at t = {self._t_ns() / 1e9} s '
+                                   f'(real-time factor {rtf:.2f}, physics {phys:.0f})')
+            self._publish_status()
+
+    def _speed(self) -> tuple:
+        """(real_time_factor, physics_real_time_factor) of the run so far (NaN before)."""
+        sim_s = self._t_ns() * 1e-9
+        if self._wall_start is None or sim_s <= 0.0:
+            return math.nan, math.nan
+        wall = (self._wall_end or time.monotonic()) - self._wall_start
+        return (sim_s / wall if wall > 0.0 else math.nan,
+                sim_s / self._physics_s if self._physics_s > 0.0 else math.nan)
 
     def _prescription(self, refs: List[Optional[JointReference]]):
         """Joint trajectories over the next period from the references' swing parameters."""
@@ -288,6 +315,11 @@ class SimNode(Node):
                   'joints': self.joint_mode}
         if self.sim.passive_fin:
             values['fin_angle_rad'] = f'{self.sim.fin_angle():.4f}'
+        rtf, phys = self._speed()
+        if math.isfinite(rtf):
+            values['real_time_factor'] = f'{rtf:.3f}'
+        if math.isfinite(phys):
+            values['physics_real_time_factor'] = f'{phys:.1f}'
         self.diag_pub.publish(status_array(
             self.get_clock().now().to_msg(), f'{self.get_namespace().rstrip("/")}/sim', state,
             values))
