@@ -39,6 +39,9 @@ def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float
     """v(y) (rad) with the correction c held (gain 0)."""
     n = len(AMPLITUDES)
     corr = SwingCorrector(SwingCorrectorConfig(n_joints=n, gain=0.0))
+    # The command first: a new frequency clears the correction, so one set after it is the
+    # one held (the stack gives the corrector the same command again, which keeps it).
+    corr.set_command(0.0, frequency, AMPLITUDES)
     corr.set_correction(c)
     cmd = GaitCommand(frequency, 0.3 * math.pi, AMPLITUDES, (0.0,) * n)
 

@@ -125,3 +125,15 @@ def test_phase_lags_hold_at_5_hz_35_v():
     assert float(np.max(np.abs(tr.voltage))) <= 35.0
     tr_joint = bm.run_motion([(0.0, bm.PHASE_GAIT)], 20.0, 'closed_loop', 'fast', bus=35.0)
     assert max(abs(x - 0.3 * math.pi) for x in bm.phase_lags(tr_joint, 15.0)) > 0.05 * math.pi
+
+
+def test_swing_identification_reproduces_the_stored_prior_at_1_hz() -> None:
+    # bench/identify_swing.py must hold the correction it perturbs: a stack that cleared it
+    # on the first command gave a Jacobian of ~0 (found when re-identifying for another
+    # joint). At 1 Hz the chain is nearly decoupled, so J is close to the identity.
+    import identify_swing
+    from tuna_cpg.swing_prior import PRIOR
+    jac = identify_swing.jacobian(1.0)
+    print('\nidentified J at 1 Hz:\n%s' % np.round(jac, 3))
+    assert np.max(np.abs(jac - np.array(PRIOR[1.0]))) < 0.02
+    assert np.all(np.diag(jac) > 0.9)
