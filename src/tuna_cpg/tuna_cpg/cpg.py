@@ -433,8 +433,8 @@ class Cpg:
 
     def step(self, dt: float) -> list[JointReferenceSample]:
         """Advance by dt (s) with RK4 substeps and return the references at the new time."""
-        if not (type(dt) is float and 0.0 < dt < math.inf) and \
-                not (_finite_number(dt) and dt > 0.0):
+        fast_ok = type(dt) is float and 0.0 < dt < math.inf  # the common case, checked first
+        if not fast_ok and not (_finite_number(dt) and dt > 0.0):
             raise ValueError('dt must be finite and > 0, got %r' % (dt,))
         n_sub = self._n_substeps(dt)
         h = dt / n_sub

@@ -254,9 +254,10 @@ class _CycleSums:
         self.progress = 0.0
 
     def add(self, t: float, y: float, s: float, c: float, unwrapped: float) -> None:
-        # Unrolled sum of v v^T and y v, v = (1, s, c) (the same products as the loops).
+        # Sums of v v^T and y v, v = (1, s, c), unrolled (m is symmetric; products with the
+        # constant 1 left out, they are exact).
         m, b = self._m, self._b
-        b[0] += y * 1.0
+        b[0] += y
         b[1] += y * s
         b[2] += y * c
         ss, sc, cc = s * s, s * c, c * c
