@@ -14,6 +14,10 @@ def test_step_command_holds_the_previous_voltage_for_the_delay():
     a.step_command(0.01, v2, delay=0.003)
     b.step(0.003, v1)
     b.step(0.007, v2)
+    # A change of drive mode takes effect with the new voltages, after the delay.
+    a.step_command(0.01, v1, 'burst', delay=0.004)
+    b.step(0.004, v2, 'cruise')
+    b.step(0.006, v1, 'burst')
     assert a.t == b.t
     np.testing.assert_array_equal(a.joint_angles(), b.joint_angles())
     np.testing.assert_array_equal(a.currents(), b.currents())
