@@ -125,11 +125,14 @@ def cmd_sweep(a: argparse.Namespace) -> int:
                             amplitudes=amps, controller_mode=a.controller_mode,
                             params=FishParams().with_fin_joint(a.fin))
     t0 = time.monotonic()
+    sweep.warm_up(cfg, freqs[0], lags[0])  # once per process: numba's cache loaded
+    t1 = time.monotonic()
     rows = sweep.run_grid(freqs, lags, cfg, workers=a.workers,
                           progress=sweep.progress_bar(sys.stderr))
     sweep.write_csv(rows, a.out)
     print(f'{len(rows)} cells ({a.joints} joints, {a.env}, {a.fin} fin) in '
-          f'{time.monotonic() - t0:.2f} s wall -> {a.out}')
+          f'{time.monotonic() - t1:.2f} s wall (after {t1 - t0:.2f} s loading the compiled '
+          f'kernels) -> {a.out}')
     if a.plot:
         png = a.out.rsplit('.', 1)[0] + '.png'
         sweep.plot(rows, png, f'{a.joints} joints, {a.env}, {a.fin} fin, {cfg.duration:g} s runs')

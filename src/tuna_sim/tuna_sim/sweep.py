@@ -247,6 +247,12 @@ def _cell_task(args):
     return i, run_cell(f, lag, cfg)
 
 
+def warm_up(cfg: SweepConfig, frequency_hz: float = 3.0, phase_lag_pi: float = 0.3) -> None:
+    """Load (or compile) the kernels a cell of ``cfg`` uses: a run of four control periods.
+    The first call in a process takes a few tenths of a second, later ones about 1 ms."""
+    run_cell(frequency_hz, phase_lag_pi, replace(cfg, duration=4.0 / cfg.control_rate))
+
+
 def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: SweepConfig,
              workers: Optional[int] = None,
              progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
@@ -270,7 +276,7 @@ def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: 
         # has loaded rclpy may run middleware threads (not visible to Python) that a fork
         # would copy mid-lock, so then the workers come from a clean fork server and load
         # the kernels from numba's on-disk cache.
-        run_cell(cells[0][0], cells[0][1], replace(cfg, duration=4.0 / cfg.control_rate))
+        warm_up(cfg, cells[0][0], cells[0][1])
         ctx = mp.get_context('forkserver' if 'rclpy' in sys.modules else 'fork')
         with ctx.Pool(workers) as pool:
             for i, res in pool.imap_unordered(_cell_task, tasks):
