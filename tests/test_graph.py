@@ -287,3 +287,31 @@ def test_passive_fin_option_reaches_the_simulator(runs_dir):
                         fin_angles.append(float(kv.value))
     assert names and all(len(n) == 3 for n in names)
     assert fin_angles and max(abs(a) for a in fin_angles) > 0.01
+
+
+def test_ideal_joints_follow_the_cpg_through_the_graph(runs_dir):
+    """`tuna run --joints ideal`: the simulator takes the CPG references (no coil commands)
+    and the joints follow the commanded gait exactly; the fish swims."""
+    tuna('run', '--duration', 4, '--joints', 'ideal', '--name', 'ideal', '--runs-dir',
+         runs_dir, '--domain-id', next_domain(), '--no-status')
+    s = yaml.safe_load(open(os.path.join(runs_dir, 'ideal', 'summary.yaml')))
+    assert s['sim_duration_s'] == 4.0
+    for j in s['joints']:
+        assert abs(j['amplitude'] - j['amplitude_cmd']) < 0.005 * j['amplitude_cmd']
+        if 'phase_lag_pi' in j:
+            assert abs(j['phase_lag_pi'] - j['phase_lag_cmd_pi']) < 0.005
+    assert s['mean_speed_mps'] > 0.1
+
+
+def test_air_pivot_and_bus_voltage_reach_the_simulator(runs_dir):
+    """`tuna run --env air-pivot --bus-voltage 35`: the fish turns on its pivot but does not
+    swim away (in water it covers ~0.3 m in 2 s), and the sim node got both options."""
+    tuna('run', '--duration', 2, '--env', 'air-pivot', '--bus-voltage', 35, '--name', 'pivot',
+         '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status')
+    run_dir = os.path.join(runs_dir, 'pivot')
+    params = yaml.safe_load(open(os.path.join(run_dir, 'params.yaml')))['/tuna/sim']
+    assert params['ros__parameters']['env'] == 'air-pivot'
+    assert params['ros__parameters']['bus_voltage'] == 35.0
+    s = yaml.safe_load(open(os.path.join(run_dir, 'summary.yaml')))
+    assert s['distance_m'] < 0.03
+    assert all(j['amplitude'] > 0.05 for j in s['joints'])

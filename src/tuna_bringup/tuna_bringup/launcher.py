@@ -103,7 +103,9 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     for i in range(1, n + 1):
         g[f'joint{i}/reference'] = ({'cpg'}, {f'joint{i}_controller'} | rec
                                     | ({'sim'} if ideal else set()))
-        g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'}, src | rec)
+        # Ideal joints follow the references: the simulator takes no coil commands then.
+        g[f'joint{i}/coil_command'] = ({f'joint{i}_controller'},
+                                       (set() if ideal else src) | rec)
         g[f'joint{i}/swing_estimate'] = ({f'joint{i}_controller'}, rec | (
             {'cpg'} if cfg['controller']['mode'] == 'closed_loop' else set()))
     return g
