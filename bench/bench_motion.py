@@ -68,22 +68,23 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
                config: Optional[Callable[[int], JointControllerConfig]] = None,
                convergence_time: float = 0.5,
                corrector: Optional[SwingCorrector] = None,
-               outages: Sequence[Tuple[float, float, Sequence[int]]] = ()) -> Trace:
+               outages: Sequence[Tuple[float, float, Sequence[int]]] = (),
+               env: str = 'water') -> Trace:
     """Run the chain; ``commands`` = [(t_start, GaitCommand), ...] (first at t = 0).
 
     ``outages`` = [(t_start s, duration s, joints 0-based), ...]: those joints' feedback is
     lost (their controllers see no reading) and their coils are off, as when the board's
-    link drops and the bridge times out.
+    link drops and the bridge times out. ``env`` 'water' or 'air-pivot'.
 
     With a ``corrector`` (tuna_cpg.swing_corrector) the servo references are corrected the
     way the CPG node corrects them: each joint's swing estimate is fed to it, it steps at
     each control step, and its smoothed correction is added to the CPG output."""
-    sim = FishSimulator(_sim_params(bus, disturbance, hall_noise), joints='em', env='water',
+    sim = FishSimulator(_sim_params(bus, disturbance, hall_noise), joints='em', env=env,
                         seed=seed, dt=dt)
     n = sim.n
     pending = sorted(commands, key=lambda c: c[0])
     stack = ControlStack.build(pending.pop(0)[1], mode, estimator, bus, n, convergence_time,
-                               config=config, corrector=corrector)
+                               config=config, corrector=corrector, env=env)
     h = 1.0 / CONTROL_RATE
     steps = int(round(duration * CONTROL_RATE))
     rec = {k: np.zeros((steps, n)) for k in ('angle', 'hall', 'phase', 'amplitude', 'offset',

@@ -9,6 +9,7 @@ joint over the last ``fit_s`` seconds. Column k of J is (v(y+) - v(y-)) / (2 del
   J[:, k] ~ d v(y) / d v(r)_k,   v(z) = (Re z_1, Im z_1, ..., Re z_n, Im z_n).
 
   TUNA_DEV=1 scripts/with-env python bench/identify_swing.py [--frequencies 1,2,3,4,5]
+      [--env water|air-pivot] [--corrections]
 
 prints a Python dict {f: J} for tuna_cpg/swing_prior.py. This is an offline model prior: the
 corrector refines J online (Broyden) on the real fish.
@@ -35,7 +36,7 @@ AMPLITUDES = (0.26, 0.26, 0.12)
 
 
 def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float = 2.0,
-            bus: float = 13.5) -> np.ndarray:
+            bus: float = 13.5, env: str = 'water') -> np.ndarray:
     """v(y) (rad) with the correction c held (gain 0)."""
     n = len(AMPLITUDES)
     corr = SwingCorrector(SwingCorrectorConfig(n_joints=n, gain=0.0))
@@ -48,7 +49,8 @@ def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float
     def config(i: int) -> JointControllerConfig:
         return JointControllerConfig(mode='closed_loop', swing_loop='gait', bus_voltage=bus)
 
-    tr = bm.run_motion([(0.0, cmd)], duration, config=config, bus=bus, corrector=corr)
+    tr = bm.run_motion([(0.0, cmd)], duration, config=config, bus=bus, corrector=corr,
+                       env=env)
     mask = tr.t >= duration - fit_s
     y = []
     for i in range(n):
@@ -57,7 +59,8 @@ def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float
     return complex_to_real(y)
 
 
-def jacobian(frequency: float, delta: float = 0.02, bus: float = 13.5) -> np.ndarray:
+def jacobian(frequency: float, delta: float = 0.02, bus: float = 13.5,
+             env: str = 'water') -> np.ndarray:
     """Central-difference Jacobian (2n x 2n) around c = 0."""
     n = len(AMPLITUDES)
     jac = np.zeros((2 * n, 2 * n))
@@ -66,24 +69,24 @@ def jacobian(frequency: float, delta: float = 0.02, bus: float = 13.5) -> np.nda
         for sign in (1.0, -1.0):
             c = np.zeros(n, dtype=complex)
             c[k // 2] = sign * delta * (1.0 if k % 2 == 0 else 1j)
-            cols.append(measure(frequency, c, bus=bus))
+            cols.append(measure(frequency, c, bus=bus, env=env))
         jac[:, k] = (cols[0] - cols[1]) / (2.0 * delta)
     return jac
 
 
 def converged_correction(frequency: float, duration: float = 12.0,
-                         bus: float = 13.5) -> np.ndarray:
+                         bus: float = 13.5, env: str = 'water') -> np.ndarray:
     """Correction c (complex, rad) the corrector reaches at the Fig. 17 amplitudes, with the
-    Jacobian prior and no correction prior (``correction_prior`` empty)."""
-    from tuna_cpg.swing_prior import PRIOR
+    Jacobian prior of ``env`` and no correction prior (``correction_prior`` empty)."""
+    from tuna_cpg.swing_prior import priors
     n = len(AMPLITUDES)
-    corr = SwingCorrector(SwingCorrectorConfig(n_joints=n, prior=PRIOR))
+    corr = SwingCorrector(SwingCorrectorConfig(n_joints=n, prior=priors(env)[0]))
     cmd = GaitCommand(frequency, 0.3 * math.pi, AMPLITUDES, (0.0,) * n)
 
     def config(i: int) -> JointControllerConfig:
         return JointControllerConfig(mode='closed_loop', swing_loop='gait', bus_voltage=bus)
 
-    bm.run_motion([(0.0, cmd)], duration, config=config, bus=bus, corrector=corr)
+    bm.run_motion([(0.0, cmd)], duration, config=config, bus=bus, corrector=corr, env=env)
     return corr.correction
 
 
@@ -91,13 +94,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--frequencies', default='1,2,3,4,5')
     ap.add_argument('--bus', type=float, default=13.5)
+    ap.add_argument('--env', default='water', choices=('water', 'air-pivot'))
     ap.add_argument('--corrections', action='store_true',
                     help='print the converged corrections (CORRECTION_PRIOR) instead')
     args = ap.parse_args(argv)
     if args.corrections:
         print('CORRECTION_PRIOR = {')
         for f in (float(x) for x in args.frequencies.split(',')):
-            c = converged_correction(f, bus=args.bus)
+            c = converged_correction(f, bus=args.bus, env=args.env)
             text = ', '.join('complex(%.4f, %.4f)' % (z.real, z.imag) for z in c)
             print('    %.1f: [%s],' % (f, text))
             sys.stdout.flush()
@@ -105,7 +109,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 0
     print('PRIOR = {')
     for f in (float(x) for x in args.frequencies.split(',')):
-        jac = jacobian(f, bus=args.bus)
+        jac = jacobian(f, bus=args.bus, env=args.env)
         rows = ',\n'.join('        [' + ', '.join('%.4f' % v for v in row) + ']' for row in jac)
         print('    %.1f: [\n%s],' % (f, rows))
         sys.stdout.flush()

@@ -305,13 +305,16 @@ def test_ideal_joints_follow_the_cpg_through_the_graph(runs_dir):
 
 def test_air_pivot_and_bus_voltage_reach_the_simulator(runs_dir):
     """`tuna run --env air-pivot --bus-voltage 35`: the fish turns on its pivot but does not
-    swim away (in water it covers ~0.3 m in 2 s), and the sim node got both options."""
+    swim away (in water it covers ~0.3 m in 2 s); the sim node got both options and the cpg
+    node the corrector prior for air."""
     tuna('run', '--duration', 2, '--env', 'air-pivot', '--bus-voltage', 35, '--name', 'pivot',
          '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status')
     run_dir = os.path.join(runs_dir, 'pivot')
-    params = yaml.safe_load(open(os.path.join(run_dir, 'params.yaml')))['/tuna/sim']
-    assert params['ros__parameters']['env'] == 'air-pivot'
-    assert params['ros__parameters']['bus_voltage'] == 35.0
+    params = yaml.safe_load(open(os.path.join(run_dir, 'params.yaml')))
+    sim = params['/tuna/sim']['ros__parameters']
+    assert sim['env'] == 'air-pivot' and sim['bus_voltage'] == 35.0
+    # The gait corrector starts from the prior identified in air.
+    assert params['/tuna/cpg']['ros__parameters']['correction_prior_env'] == 'air-pivot'
     s = yaml.safe_load(open(os.path.join(run_dir, 'summary.yaml')))
     assert s['distance_m'] < 0.03
     assert all(j['amplitude'] > 0.05 for j in s['joints'])

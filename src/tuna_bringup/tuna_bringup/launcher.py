@@ -72,7 +72,8 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
         convergence_time=float(cfg['cpg']['convergence_time']),
         heading_mode=cfg['cpg']['heading_mode'],
         heading_target=float(cfg['cpg']['heading_target']),
-        swing_correction=c['mode'] == 'closed_loop', **gait)))
+        swing_correction=c['mode'] == 'closed_loop',
+        correction_prior_env=s['env'], **gait)))
     for i in range(1, n + 1):
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
                               dict(sim_time, joint_index=i, mode=c['mode'],

@@ -129,3 +129,13 @@ def test_an_outage_restarts_the_settle_time_and_skips_the_secant_update():
         corr.add_estimate(i, t_next, 0.05, 0.0)
     assert corr.update(t_next + 0.01)
     np.testing.assert_array_equal(corr.jacobian, jac0)  # no secant pair across the outage
+
+
+def test_priors_per_environment():
+    from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR, PRIOR_AIR, priors
+    assert priors('water') == (PRIOR, CORRECTION_PRIOR)
+    jac, corr = priors('air-pivot')
+    assert jac is PRIOR_AIR and sorted(jac) == sorted(PRIOR) and sorted(corr) == sorted(PRIOR)
+    assert jac[3.0] != PRIOR[3.0]
+    with pytest.raises(ValueError, match='env must be one of'):
+        priors('space')

@@ -28,7 +28,7 @@ from tuna_msgs.msg import JointReference, SwingEstimate
 from .cpg import Cpg, CpgConfig, GaitCommand, validate_command
 from .heading import GyroHeading, HeadingController, HeadingControllerConfig
 from .swing_corrector import SwingCorrector, SwingCorrectorConfig
-from .swing_prior import CORRECTION_PRIOR, PRIOR
+from .swing_prior import ENVIRONMENTS, priors
 
 GAIT_PARAMS = ('frequency', 'phase_lag', 'amplitudes', 'offsets', 'drive_mode')
 
@@ -78,12 +78,17 @@ class CpgNode(Node):
                         'swing estimates are used this long after their stamp, in stamp '
                         'order, so the result does not depend on when DDS delivers them',
                         0.0, 1.0, unit='s', read_only=True)
+        prior_env = declare(self, 'correction_prior_env', 'water',
+                            'swing corrector: the environment its identified prior is for (the '
+                            'joints carry the fluid load in water, none in air on the pivot)',
+                            choices=ENVIRONMENTS, read_only=True)
         self._estimate_delay_ns = int(round(delay * 1e9))
         self._pending = []  # (stamp ns, joint, message), applied when due
         self._last_ns = None
+        jac, corr = priors(prior_env) if n == 3 else ({}, {})
         self.corrector = SwingCorrector(SwingCorrectorConfig(
             n_joints=n, gain=gain, settle_periods=settle, max_correction_rad=cmax,
-            prior=PRIOR if n == 3 else {}, correction_prior=CORRECTION_PRIOR if n == 3 else {}))
+            prior=jac, correction_prior=corr))
         self._command_corrector()
         self.heading_mode = declare(self, 'heading_mode', 'off',
                                     'off, heading (hold heading_target) or yaw_rate (hold '

@@ -137,3 +137,25 @@ def test_swing_identification_reproduces_the_stored_prior_at_1_hz() -> None:
     print('\nidentified J at 1 Hz:\n%s' % np.round(jac, 3))
     assert np.max(np.abs(jac - np.array(PRIOR[1.0]))) < 0.02
     assert np.all(np.diag(jac) > 0.9)
+
+
+def test_air_pivot_prior_holds_the_gait_sooner_than_the_water_prior():
+    """In air on the pivot the joints carry no fluid load: the stack picks the corrector prior
+    identified there (tuna_cpg.swing_prior.priors; the launcher sets the cpg node's
+    correction_prior_env from sim.env), which holds the 3 Hz gait closer within 12 s than
+    the water prior does."""
+    from tuna_sim.stack import ControlStack
+    cmd = bm.GaitCommand(3.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))
+
+    def worst(corrector):
+        tr = bm.run_motion([(0.0, cmd)], 12.0, env='air-pivot', corrector=corrector)
+        amp = max(abs(a / c - 1.0) for a, c in zip(bm.amplitudes(tr, 8.0), cmd.amplitudes))
+        lag = max(abs(x / math.pi - 0.3) for x in bm.phase_lags(tr, 8.0))
+        return amp, lag
+
+    air = worst(ControlStack.default_corrector(3, 'air-pivot'))
+    water = worst(ControlStack.default_corrector(3, 'water'))
+    print('\nair pivot, 8-12 s: air prior amplitude %.3f lag %.4f pi; water prior %.3f %.4f pi'
+          % (air + water))
+    assert air[0] < 0.03 and air[1] < 0.02
+    assert air[0] < water[0]

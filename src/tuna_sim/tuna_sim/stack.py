@@ -45,20 +45,20 @@ class ControlStack:
     def build(cls, command: Any, controller_mode: str = 'open_loop', estimator: str = 'fast',
               bus_voltage: float = 13.5, n_joints: int = 3, convergence_time_s: float = 0.5,
               config: Optional[Callable[[int], Any]] = None,
-              corrector: Any = 'auto') -> 'ControlStack':
+              corrector: Any = 'auto', env: str = 'water') -> 'ControlStack':
         """The graph's defaults: closed_loop uses the cpg node's gait corrector (with the
-        simulator-identified prior for 3 joints) and controllers with only their offset loops
-        (swing_loop 'gait'); open_loop runs the servos alone. ``config(i)`` overrides the
-        controller configuration of joint i; ``corrector`` None disables the corrector, an
-        instance replaces the default one."""
+        simulator-identified prior of ``env`` for 3 joints) and controllers with only their
+        offset loops (swing_loop 'gait'); open_loop runs the servos alone. ``config(i)``
+        overrides the controller configuration of joint i; ``corrector`` None disables the
+        corrector, an instance replaces the default one."""
         from tuna_cpg.cpg import Cpg, CpgConfig
         from tuna_joint_control.controller import JointControllerConfig, JointControllerCore
         cpg = Cpg(CpgConfig(n_joints=n_joints, convergence_time_s=convergence_time_s,
                             compiled=True))
         cpg.set_command(command)
         if isinstance(corrector, str):
-            corrector = (cls.default_corrector(n_joints) if controller_mode == 'closed_loop'
-                         else None)
+            corrector = (cls.default_corrector(n_joints, env)
+                         if controller_mode == 'closed_loop' else None)
         if corrector is not None:
             corrector.set_command(0.0, command.frequency_hz, tuple(command.amplitudes))
         swing_loop = 'gait' if corrector is not None else 'joint'
@@ -69,13 +69,14 @@ class ControlStack:
         return cls(cpg, [JointControllerCore(config(i)) for i in range(n_joints)], corrector)
 
     @staticmethod
-    def default_corrector(n_joints: int = 3) -> Any:
-        """The cpg node's gait-level swing corrector with its default configuration."""
+    def default_corrector(n_joints: int = 3, env: str = 'water') -> Any:
+        """The cpg node's gait-level swing corrector with its default configuration and the
+        prior of ``env`` ('water' or 'air-pivot')."""
         from tuna_cpg.swing_corrector import SwingCorrector, SwingCorrectorConfig
-        from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR
-        return SwingCorrector(SwingCorrectorConfig(
-            n_joints=n_joints, prior=PRIOR if n_joints == 3 else {},
-            correction_prior=CORRECTION_PRIOR if n_joints == 3 else {}))
+        from tuna_cpg.swing_prior import priors
+        jac, corr = priors(env) if n_joints == 3 else ({}, {})
+        return SwingCorrector(SwingCorrectorConfig(n_joints=n_joints, prior=jac,
+                                                   correction_prior=corr))
 
     def set_command(self, t: float, command: Any) -> None:
         """A new gait command at time t (s), to the CPG and the corrector."""

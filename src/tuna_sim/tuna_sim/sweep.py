@@ -80,7 +80,7 @@ def _em_stack(cfg: SweepConfig, freq: float, lag: float, n: int) -> ControlStack
     return ControlStack.build(GaitCommand(freq, lag, tuple(cfg.amplitudes), offs,
                                           cfg.drive_mode),
                               controller_mode=cfg.controller_mode, estimator=cfg.estimator,
-                              bus_voltage=cfg.bus_voltage, n_joints=n)
+                              bus_voltage=cfg.bus_voltage, n_joints=n, env=cfg.env)
 
 
 def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
