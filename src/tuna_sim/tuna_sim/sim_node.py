@@ -49,8 +49,10 @@ from .simulator import FishSimulator
 GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
 # Lockstep: a step still unanswered after this much wall time is published again, identically.
 # A sample can be lost while DDS endpoints are still matching; the others answer duplicates
-# with their cached answer, so a resend never changes a result.
-RESEND_AFTER_S = 0.25
+# with their cached answer, so a resend never changes a result, but it does put duplicates in
+# the recording. Long enough that a slow answer is not taken for a lost one: on a loaded
+# machine a clean-clone CI run took 0.26 s to answer the first step (the limit was 0.25 s).
+RESEND_AFTER_S = 1.0
 
 
 class SimNode(Node):

@@ -121,9 +121,16 @@ class FishSimulator:
         self._k_dummy = np.zeros((1, 3, self.n))
         self.reset()
         if self.uses_kernel:
-            # Load (or compile) the kernel now, not on the first step of a real-time loop.
+            # Load (or compile) the kernels now, not on the first step of a real-time or
+            # lockstep loop (a first step that takes long gets published again).
             self._step_kernel(0)
+            if not self._ideal:
+                em, jt = self._kernel_joint_tables()
+                fastmodel.integrate_command(self._y, 0, 0, self.dt, self.n, self._nb == 3,
+                                            self._k_bt, self._k_sc, em, jt, self._volts, em,
+                                            jt, self._volts, self._k_dummy, np.zeros(1))
             self.state()
+            self.observe()
 
     # ------------------------------------------------------------------ state handling
     def reset(self) -> None:
