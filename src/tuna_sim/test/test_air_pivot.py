@@ -7,12 +7,12 @@ from tuna_sim.joints import travelling_wave
 from tuna_sim.simulator import FishSimulator
 
 
-def _swing(sim: FishSimulator, freq: float, duration: float, em: bool):
-    gait = travelling_wave(freq, [0.26, 0.26, 0.12], 0.3 * np.pi, ramp=0.5)
+def pivot_periods(sim: FishSimulator, gait, em: bool, periods: int):
+    """Drive the fish on its pivot for ``periods`` control periods of 10 ms (EM joints: a
+    1 kHz PD voltage servo on the gait; ideal: the gait prescribed); yields after each the
+    distance (m) of the pivot point from where it belongs (the origin)."""
     d = sim._pivot_d
-    heads, tails, psis, tail_ang = [], [], [], []
-    pivot_err = 0.0
-    for _ in range(int(round(duration / 0.01))):
+    for _ in range(periods):
         if em:
             for _ in range(10):
                 ref, refd, _ = gait(sim.t)
@@ -21,7 +21,16 @@ def _swing(sim: FishSimulator, freq: float, duration: float, em: bool):
         else:
             sim.step(0.01, prescribed=gait)
         x, y, psi = sim.head_pose()
-        pivot_err = max(pivot_err, float(np.hypot(x - d * np.cos(psi), y - d * np.sin(psi))))
+        yield float(np.hypot(x - d * np.cos(psi), y - d * np.sin(psi)))
+
+
+def _swing(sim: FishSimulator, freq: float, duration: float, em: bool):
+    gait = travelling_wave(freq, [0.26, 0.26, 0.12], 0.3 * np.pi, ramp=0.5)
+    heads, tails, psis, tail_ang = [], [], [], []
+    pivot_err = 0.0
+    for err in pivot_periods(sim, gait, em, int(round(duration / 0.01))):
+        pivot_err = max(pivot_err, err)
+        psi = sim.head_pose()[2]
         if sim.t > duration - 2.0:
             heads.append(sim.head_tip_position()[1])
             tails.append(sim.tail_tip_position()[1])

@@ -14,6 +14,7 @@ from tuna_sim.joints import held_prescription, travelling_wave
 from tuna_sim.model import ChainModel
 from tuna_sim.params import BodyParams, DisturbanceParams, FishParams, PivotParams
 from tuna_sim.simulator import FishSimulator
+from test_air_pivot import pivot_periods
 from test_fastmodel import random_state
 
 FIG17_AMPS = [0.26, 0.26, 0.12]
@@ -131,19 +132,10 @@ def test_fig17_gait_with_passive_fin_swims_forward() -> None:
 def test_passive_fin_on_the_air_pivot(joints: str) -> None:
     sim = FishSimulator(PASSIVE, joints=joints, env='air-pivot')
     gait = travelling_wave(3.0, FIG17_AMPS, 0.3 * np.pi, ramp=0.5)
-    d = sim._pivot_d
     pivot_err = 0.0
     fins = []
-    for _ in range(200):
-        if joints == 'em':
-            for _ in range(10):
-                ref, refd, _ = gait(sim.t)
-                v = 150.0 * (ref - sim.joint_angles()) + 1.5 * (refd - sim.joint_velocities())
-                sim.step(0.001, voltages=v)
-        else:
-            sim.step(0.01, prescribed=gait)
-        x, y, psi = sim.head_pose()
-        pivot_err = max(pivot_err, float(np.hypot(x - d * np.cos(psi), y - d * np.sin(psi))))
+    for err in pivot_periods(sim, gait, joints == 'em', 200):
+        pivot_err = max(pivot_err, err)
         fins.append(sim.fin_angle())
     assert pivot_err < 1e-12
     assert sim.read_sensors().joint_angles.shape == (3,)
