@@ -1,6 +1,7 @@
 """Calibrate the simulator's free parameters against the paper's figures (ideal joints).
 
     scripts/with-env python scripts/calibrate_sim.py [--quick] [--table3] [--table3-fit]
+        [--table3-held] [--table3-tank]
 
 Stages (each a bounded least-squares fit with scipy.optimize.least_squares, trust-region
 reflective, finite-difference Jacobian):
@@ -50,6 +51,17 @@ reflective, finite-difference Jacobian):
     (0.16 m/s, 2 s) to the edge of the tolerance (0.14 m/s, 3 s): the trade-off between the
     two figures. Each prints the parameters (and which sit on a bound), the 12 cells and the
     Fig. 18 shape check.
+
+(f) Optional (``--table3-tank``), fitted but not stored: Table III as a tank trial. The
+    paper measured Table III in a 1.5 m glass tank; with the 0.44 m fish in it the CoM can
+    travel about 1.06 m, which the Fig. 17 gait covers in about 7 s from rest, so the
+    prototype's speeds cannot be second-half means of 10 s runs. Here each cell is the
+    graph's drive (EM joints at 13.5 V, CPG, gait corrector and controllers: the sweep's
+    'closed_loop', the default of ``tuna run``) and its speed the sweep's tank_speed_mps
+    (from rest until the fish has crossed the tank, or 10 s). Free: the parameters of
+    stage (e); residuals as there, with Fig. 17 pulled onto the paper's 0.16 m/s and 2.0 s.
+    Prints the stored model's cells, the fit, which parameters sit on a bound, Fig. 17 and
+    the Fig. 18 shape check.
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
@@ -268,6 +280,62 @@ def fit_held(params: FishParams, fig17_target: Tuple[float, float]
     return best[1], nfev, best[2]
 
 
+def table3_tank(params: FishParams, duration: float = 10.0, column: str = 'tank_speed_mps'
+                ) -> np.ndarray:
+    """Table III cells (2, 6) as tank trials (m/s, the sweep's tank_speed_mps; ``column``
+    'speed_mps' gives the second-half means instead) with the graph's drive: EM joints at
+    13.5 V, CPG, gait corrector and controllers."""
+    cfg = sweep.SweepConfig(duration=duration, joints='em', params=params,
+                            controller_mode='closed_loop')
+    rows = sweep.run_grid(sorted(TABLE3), LAGS, cfg)
+    return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
+
+
+# Stage (f)'s result (December 2026, from the stored fluid, 2 x 40 evaluations): Table III
+# tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral and k_lateral within 2 % of
+# their range from a bound.
+TANK_FLUID = {'cd_axial': 1.4287, 'cf_lateral': 1.9969, 'k_lateral': 0.5118, 'k_lift': 2.849,
+              'c_d0': 0.0296, 'k_drag': 0.7533, 'force_point': 0.3091}
+
+
+def fit_tank(params: FishParams) -> Tuple[dict, int, float]:
+    """Stage (f): least squares of :data:`HELD_BOUNDS` on the tank-trial Table III
+    (:func:`table3_tank`) with Fig. 17 pulled onto the paper's 0.16 m/s and 2.0 s (weights
+    raised in a second pass) from the stored values; returns (values, evaluations, MAE)."""
+    names = list(HELD_BOUNDS)
+    lo = np.array([HELD_BOUNDS[k][0] for k in names])
+    hi = np.array([HELD_BOUNDS[k][1] for k in names])
+    target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
+    seen = {}
+
+    def res(x: Sequence[float], sv: float, sr: float) -> np.ndarray:
+        key = tuple(np.round(x, 12))
+        if key not in seen:
+            p = with_held_fluid(params, dict(zip(names, map(float, x))))
+            v, rise = fig17(p)
+            seen[key] = (table3_tank(p).ravel() - target, v,
+                         rise if math.isfinite(rise) else 10.0)
+        z, v, rise = seen[key]
+        return np.concatenate([z / 0.01, [(v - FIG17_SPEED) / sv, (rise - FIG17_RISE) / sr]])
+
+    stored = {k: getattr(params.fluid if k in FLUID_FIELDS else params.fin, k) for k in names}
+    x = np.clip([stored[k] for k in names], lo + 1e-6, hi - 1e-6)
+    nfev = 0
+    for sv, sr in ((4e-3, 0.2), (1e-3, 0.05)):
+        sol = least_squares(res, x, args=(sv, sr), bounds=(lo, hi), x_scale=hi - lo,
+                            diff_step=2e-3, loss='soft_l1', xtol=1e-4, ftol=1e-5, max_nfev=40)
+        x, nfev = sol.x, nfev + sol.nfev
+    z = seen[tuple(np.round(x, 12))][0]
+    return dict(zip(names, map(float, x))), nfev, float(np.mean(np.abs(z)))
+
+
+def _on_bound(values: dict, tol: float = 1e-3) -> list:
+    """Names of :data:`HELD_BOUNDS` parameters within ``tol`` of their range from a bound."""
+    return [k for k, x in values.items()
+            if min(x - HELD_BOUNDS[k][0], HELD_BOUNDS[k][1] - x)
+            < tol * (HELD_BOUNDS[k][1] - HELD_BOUNDS[k][0])]
+
+
 def fig18_shape_ok(params: FishParams, duration: float = 6.0) -> bool:
     """Fig. 18's trends on the 5 x 6 grid: speed rises with frequency at every lag and peaks
     at an interior lag at every frequency."""
@@ -297,6 +365,9 @@ def main() -> int:
     ap.add_argument('--table3-held', action='store_true',
                     help='also fit the fluid to Table III with the gait held, at three Fig. 17 '
                     'targets (report only)')
+    ap.add_argument('--table3-tank', action='store_true',
+                    help='also fit the fluid to Table III as tank trials with the graph\'s drive '
+                    '(report only)')
     a = ap.parse_args()
     pdur = 3.0 if a.quick else a.pivot_duration
     t_start = time.perf_counter()
@@ -342,8 +413,9 @@ def main() -> int:
 
     if a.table3:
         print('\n== (c) Table III, EM joints + CPG + controllers at 13.5 V (report only) ==')
-        _show('Table III speed (m/s)', table3(fitted, 10.0),
-              np.array([TABLE3[f] for f in sorted(TABLE3)]))
+        ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
+        _show('Table III speed (m/s, second half of 10 s)', table3(fitted, 10.0), ref3)
+        _show('Table III as tank trials (graph drive, m/s)', table3_tank(fitted), ref3)
     if a.table3_fit:
         print("\n== (d) Table III with the prototype's drive (servo only), joint fit "
               '(report only) ==')
@@ -364,9 +436,7 @@ def main() -> int:
             xh, nfh, _ = fit_held(fitted, target)
             p = with_held_fluid(fitted, xh)
             v, rise = fig17(p)
-            on = [k for k, x in xh.items()
-                  if min(x - HELD_BOUNDS[k][0], HELD_BOUNDS[k][1] - x)
-                  < 1e-3 * (HELD_BOUNDS[k][1] - HELD_BOUNDS[k][0])]
+            on = _on_bound(xh)
             print('Fig. 17 held near %s, %.2f m/s and %.1f s (%d evaluations):'
                   % (label, target[0], target[1], nfh))
             print('  ' + ', '.join('%s %.4g' % kv for kv in xh.items()))
@@ -374,6 +444,22 @@ def main() -> int:
             print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'
                   % (v, rise, 'holds' if fig18_shape_ok(p) else 'fails'))
             _show('  Table III', table3_held(p), ref3)
+    if a.table3_tank:
+        print('\n== (f) Table III as tank trials (graph drive), fluid fit with Fig. 17 at the '
+              "paper's figures (report only) ==")
+        ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
+        _show('stored fluid', table3_tank(fitted), ref3)
+        xt, nft, _ = fit_tank(fitted)
+        p = with_held_fluid(fitted, xt)
+        v, rise = fig17(p)
+        shown = ', '.join('%s %.4g' % kv for kv in xt.items())
+        print('fitted (%d evaluations): %s' % (nft, shown))
+        print('  within 2 %% of the range from a bound: %s'
+              % (', '.join(_on_bound(xt, 0.02)) or 'none'))
+        print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'
+              % (v, rise, 'holds' if fig18_shape_ok(p) else 'fails'))
+        _show('  Table III (tank trials)', table3_tank(p), ref3)
+        _show('  Table III (second half of 10 s)', table3_tank(p, column='speed_mps'), ref3)
     print('\nruntime %.1f s' % (time.perf_counter() - t_start))
     return 0
 

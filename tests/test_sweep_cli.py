@@ -8,7 +8,7 @@ from conftest import tuna
 
 COLUMNS = ('frequency_hz', 'phase_lag_pi', 'speed_mps', 'speed_bl_s', 'amplitude1_rad',
            'amplitude2_rad', 'amplitude3_rad', 'phase_lag12_pi', 'phase_lag23_pi',
-           'swing_factor', 'strouhal', 'power_w', 'cost_of_transport')
+           'swing_factor', 'strouhal', 'power_w', 'cost_of_transport', 'tank_speed_mps')
 
 
 def test_sweep_writes_the_grid_and_the_plot(tmp_path):
@@ -22,6 +22,9 @@ def test_sweep_writes_the_grid_and_the_plot(tmp_path):
     assert [(float(r['frequency_hz']), float(r['phase_lag_pi'])) for r in rows] == [
         (1.0, 0.0), (1.0, 0.3), (3.0, 0.0), (3.0, 0.3)]
     assert all(float(r['power_w']) > 0.0 for r in rows)  # EM joints draw power
+    # From rest, the 2 s tank trial's mean is below the second-half mean of an accelerating
+    # fish.
+    assert all(0.0 < float(r['tank_speed_mps']) < float(r['speed_mps']) for r in rows[2:])
     assert os.path.getsize(tmp_path / 'grid.png') > 10_000
 
 
@@ -31,3 +34,6 @@ def test_sweep_refuses_bad_flags_with_reasons(tmp_path):
     assert p.returncode == 2
     assert '--frequencies must be in (0, 8] Hz' in p.stderr and '--dt must divide' in p.stderr
     assert not (tmp_path / 'x.csv').exists()
+    p = tuna('sweep', '--tank-length', 0.3, '--out', tmp_path / 'y.csv', check=False)
+    assert p.returncode == 2 and '--tank-length must be longer than the fish' in p.stderr
+    assert not (tmp_path / 'y.csv').exists()

@@ -116,14 +116,18 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         reasons.append('--bus-voltage must be positive')
     if any(abs(x) > 0.6 for x in amps):
         reasons.append('--amplitudes beyond the 0.6 rad joint stop')
+    from tuna_sim.params import FishParams
+    params = FishParams().with_fin_joint(a.fin)
+    body = sum(seg.length for seg in params.body.segments())
+    if not (math.isfinite(a.tank_length) and a.tank_length > body):
+        reasons.append(f'--tank-length must be longer than the fish ({body:.3f} m)')
     if reasons:
         print('error: ' + '; '.join(reasons), file=sys.stderr)
         return 2
-    from tuna_sim.params import FishParams
     cfg = sweep.SweepConfig(duration=a.duration, dt=a.dt, joints=a.joints, env=a.env,
                             bus_voltage=a.bus_voltage if a.bus_voltage is not None else 13.5,
                             amplitudes=amps, controller_mode=a.controller_mode,
-                            params=FishParams().with_fin_joint(a.fin))
+                            tank_length=a.tank_length, params=params)
     t0 = time.monotonic()
     sweep.warm_up(cfg, freqs[0], lags[0])  # once per process: numba's cache loaded
     t1 = time.monotonic()
@@ -206,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad; default Fig. 17)')
     sw.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES,
                     default='open_loop', help='em joints: joint controller mode')
+    sw.add_argument('--tank-length', type=float, default=1.5,
+                    help='tank of the tank_speed_mps trial, m (default 1.5, the paper\'s)')
     sw.add_argument('--workers', type=int, default=None, help='processes (default: cores)')
     sw.add_argument('--out', required=True, help='CSV file')
     sw.add_argument('--plot', action='store_true', help='also write FILE.png (matplotlib)')

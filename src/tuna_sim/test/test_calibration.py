@@ -67,6 +67,26 @@ def test_table3_with_the_prototype_drive_and_fitted_joint_friction() -> None:
     assert mae_stored > 0.05
 
 
+def test_table3_as_tank_trials_with_the_stage_f_fluid() -> None:
+    """Stage (f) of scripts/calibrate_sim.py (report only): Table III as tank trials from rest
+    with the graph's drive. Its fitted fluid (TANK_FLUID) meets 0.02 m/s MAE with Fig. 17 at
+    the paper's 0.16 m/s and ~2 s; the stored fluid does not (the gap the status notes
+    report)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
+    import calibrate_sim as cal
+    ref = np.array([cal.TABLE3[f] for f in sorted(cal.TABLE3)])
+    p = cal.with_held_fluid(FishParams(), cal.TANK_FLUID)
+    fitted = cal.table3_tank(p)
+    stored = cal.table3_tank(FishParams())
+    mae, mae_stored = (float(np.mean(np.abs(z - ref))) for z in (fitted, stored))
+    speed, rise = cal.fig17(p)
+    print('\nTable III tank trials: stage (f) fluid MAE %.4f, stored %.4f; Fig. 17 %.4f m/s, '
+          'rise %.2f s\n%s' % (mae, mae_stored, speed, rise, np.round(fitted, 3)))
+    assert mae <= 0.02
+    assert abs(speed - 0.16) <= 0.005 and abs(rise - 2.0) <= 0.25
+    assert mae_stored > 0.02
+
+
 def test_table3_held_stage_sets_fluid_and_fin_and_runs_the_held_gait() -> None:
     """Stage (e) of scripts/calibrate_sim.py (report only): its parameters land in the right
     dataclasses and its Table III cells are the ideal-joint sweep's speeds."""

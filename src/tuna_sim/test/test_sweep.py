@@ -67,3 +67,33 @@ def test_em_cell_runs_cpg_and_controllers_and_reports_power() -> None:
     print('\nem cell 2 Hz 0.3 pi, 2 s: %s' % {k: round(v, 4) for k, v in r.items()})
     assert r['power_w'] > 0.1 and math.isfinite(r['power_w'])
     assert r['amplitude1_rad'] > 0.05
+
+
+def _straight_run(speeds: np.ndarray, h: float = 0.01) -> dict:
+    """A run dict whose CoM moves along +x at the given per-sample speeds (m/s)."""
+    t = np.arange(1, len(speeds) + 1) * h
+    x = np.cumsum(speeds) * h
+    obs = np.zeros((len(t), 10))
+    obs[:, 0] = x
+    return {'t': t, 'obs': obs}
+
+
+def test_tank_speed_of_a_trial_from_rest() -> None:
+    h = 0.01
+    # Constant 0.2 m/s from rest, 10 s: 2 m; a 1 m free length is crossed at 5 s.
+    run = _straight_run(np.full(1000, 0.2), h)
+    assert abs(sweep.tank_speed(run, 1.0) - 0.2) < 1e-9
+    # Never crossed (a long tank): the whole run's mean from rest.
+    assert abs(sweep.tank_speed(run, 5.0) - 0.2) < 1e-9
+    # Accelerating: 0.1 m/s for 5 s then 0.3 m/s; 1 m is crossed at 6.67 s -> 0.15 m/s,
+    # below the second-half mean (0.3 m/s).
+    run = _straight_run(np.r_[np.full(500, 0.1), np.full(500, 0.3)], h)
+    assert abs(sweep.tank_speed(run, 1.0) - 1.0 / (5.0 + 0.5 / 0.3)) < 0.003
+    # The sweep column: water only, with the tank length less the body length.
+    cfg = sweep.SweepConfig(duration=4.0)
+    sim_run = sweep.simulate(3.0, 0.3, cfg)
+    fig = sweep.cell_figures(3.0, 0.3, sim_run, 'water', 1.5)
+    free = 1.5 - float(sim_run['body_length'])
+    assert fig['tank_speed_mps'] == sweep.tank_speed(sim_run, free)
+    assert 0.0 < fig['tank_speed_mps'] < fig['speed_mps']
+    assert math.isnan(sweep.cell_figures(3.0, 0.3, sim_run, 'air-pivot')['tank_speed_mps'])

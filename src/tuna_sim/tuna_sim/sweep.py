@@ -21,6 +21,11 @@ Figures per cell, over the second half of the run [T/2, T] (samples at the contr
   power_w            mean electrical input power sum V_k i_k (W), from the integrated energy;
                      NaN for ideal joints (no coils)
   cost_of_transport  power_w / (m g speed_mps) (m: robot mass, g = 9.81 m/s^2)
+  tank_speed_mps     a tank trial from rest (water; NaN in air): s / t at the first sample
+                     where the CoM has gone s >= tank_length - body_length from its start
+                     (tail at one wall, nose at the other), else at the run's end; the paper
+                     measured Table III in a 1.5 m glass tank, too short for the second-half
+                     window at 3 Hz (the fish covers ~1.4 m in 10 s there)
 
 :func:`run_grid` spreads the cells over worker processes (fork; the compiled kernel is shared).
 
@@ -45,8 +50,9 @@ from .stack import ControlStack
 G = 9.81
 COLUMNS = ('frequency_hz', 'phase_lag_pi', 'speed_mps', 'speed_bl_s', 'amplitude1_rad',
            'amplitude2_rad', 'amplitude3_rad', 'phase_lag12_pi', 'phase_lag23_pi',
-           'swing_factor', 'strouhal', 'power_w', 'cost_of_transport')
+           'swing_factor', 'strouhal', 'power_w', 'cost_of_transport', 'tank_speed_mps')
 FIG17_AMPLITUDES = (0.26, 0.26, 0.12)
+TANK_LENGTH = 1.5  # m: the glass tank of the paper's Table III (1.5 x 0.5 x 0.5 m)
 
 
 @dataclass(frozen=True)
@@ -55,7 +61,8 @@ class SweepConfig:
 
     dt (s) is the integrator step: 2 ms, where halving it moves the Fig. 17 speed by
     ~3e-4 % with EM joints and ~1e-8 % with ideal joints (bench/bench_sim.py); with the
-    passive fin joint 1 ms and 2 ms differ by under 0.05 % in speed.
+    passive fin joint 1 ms and 2 ms differ by under 0.05 % in speed. tank_length (m) sets
+    the tank trial of ``tank_speed_mps``.
     """
 
     duration: float = 10.0
@@ -71,6 +78,7 @@ class SweepConfig:
     controller_mode: str = 'open_loop'
     estimator: str = 'fast'
     seed: int = 0
+    tank_length: float = TANK_LENGTH
     params: FishParams = field(default_factory=FishParams)
 
 
@@ -168,8 +176,22 @@ def _wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def tank_speed(run: Dict[str, np.ndarray], free_length: float) -> float:
+    """Mean speed (m/s) of a tank trial from rest in a :func:`simulate` run.
+
+    s(t) = |p(t) - p(t_0)|, p the CoM (world x, y), t_0 the first sample (one control period
+    after the start from rest). The trial ends at the first sample t_e with
+    s(t_e) >= free_length (m), or at the run's last sample: speed = s(t_e) / (t_e - t_0).
+    """
+    t, obs = run['t'], run['obs']
+    s = np.hypot(obs[:, 0] - obs[0, 0], obs[:, 1] - obs[0, 1])
+    hit = np.nonzero(s >= free_length)[0]
+    k = int(hit[0]) if hit.size else len(t) - 1
+    return float(s[k] / (t[k] - t[0])) if k > 0 else math.nan
+
+
 def cell_figures(frequency_hz: float, phase_lag_pi: float, run: Dict[str, np.ndarray],
-                 env: str = 'water') -> Dict[str, float]:
+                 env: str = 'water', tank_length: float = TANK_LENGTH) -> Dict[str, float]:
     """The CSV figures of one cell (see module docstring) from :func:`simulate` output."""
     t, obs, th, en = run['t'], run['obs'], run['theta'], run['energy']
     half = t >= t[-1] - 0.5 * (t[-1] - t[0] + (t[1] - t[0]))
@@ -205,6 +227,8 @@ def cell_figures(frequency_hz: float, phase_lag_pi: float, run: Dict[str, np.nda
     out['power_w'] = power
     out['cost_of_transport'] = (power / (float(run['mass']) * G * speed)
                                 if speed > 0 and math.isfinite(power) else math.nan)
+    out['tank_speed_mps'] = (tank_speed(run, tank_length - float(run['body_length']))
+                             if env == 'water' else math.nan)
     return out
 
 
@@ -239,7 +263,7 @@ def speed_rise(frequency_hz: float, run: Dict[str, np.ndarray], fraction: float 
 def run_cell(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig) -> Dict[str, float]:
     """Simulate one cell and return its figures."""
     return cell_figures(frequency_hz, phase_lag_pi, simulate(frequency_hz, phase_lag_pi, cfg),
-                        cfg.env)
+                        cfg.env, cfg.tank_length)
 
 
 def _cell_task(args):
