@@ -7,12 +7,20 @@ import pytest
 
 from tuna_cpg.swing_corrector import (complex_to_real, real_to_complex, SwingCorrector,
                                       SwingCorrectorConfig)
-from tuna_cpg.swing_prior import PRIOR
 
 # A strongly coupled real-linear (not complex-linear) plant with a disturbance, in v-space:
-# the chain's Jacobian at 3 Hz (tuna_cpg.swing_prior) with a 20 % perturbation.
+# a 3 Hz Jacobian the chain had with an earlier fluid calibration (bench/identify_swing.py,
+# December 2026; fixed here so the plant does not move with the stored priors) with a 20 %
+# perturbation. ROUGH_PRIOR is the unperturbed table, the corrector's rough prior.
+J3 = [[0.7334, 0.5427, -0.5461, 0.4172, -0.3910, -0.1535],
+      [-0.6392, 0.5441, -0.0609, -0.6808, 0.3406, -0.3479],
+      [0.4266, 0.4243, 0.5560, 0.8735, -0.4976, 0.1898],
+      [-0.3519, 0.3108, -0.6751, 0.6525, -0.0921, -0.3933],
+      [0.3862, 0.0081, 0.1912, 0.4136, 0.5837, 0.4241],
+      [0.1653, 0.3712, -0.3297, 0.4538, -0.4573, 0.7817]]
+ROUGH_PRIOR = {3.0: J3}
 RNG = np.random.default_rng(3)
-PLANT = np.array(PRIOR[3.0]) * (1.0 + 0.2 * RNG.standard_normal((6, 6)))
+PLANT = np.array(J3) * (1.0 + 0.2 * RNG.standard_normal((6, 6)))
 DIST = complex_to_real([0.05 - 0.02j, 0.1j, -0.03])
 TARGET = (0.26, 0.26, 0.12)
 
@@ -41,7 +49,7 @@ def test_complex_real_round_trip():
 
 
 def test_broyden_from_a_rough_prior_reaches_the_target():
-    corr = SwingCorrector(SwingCorrectorConfig(prior=PRIOR))  # the unperturbed table
+    corr = SwingCorrector(SwingCorrectorConfig(prior=ROUGH_PRIOR))  # the unperturbed table
     corr.set_command(0.0, 3.0, TARGET)
     y = _iterate(corr, 25)
     assert np.max(np.abs(y - np.array(TARGET))) < 1e-3
@@ -113,7 +121,7 @@ def test_invalid_config_is_refused():
 
 
 def test_an_outage_restarts_the_settle_time_and_skips_the_secant_update():
-    corr = SwingCorrector(SwingCorrectorConfig(prior=PRIOR))
+    corr = SwingCorrector(SwingCorrectorConfig(prior=ROUGH_PRIOR))
     corr.set_command(0.0, 3.0, TARGET)
     _iterate(corr, 5)
     n0, jac0 = corr.updates, corr.jacobian.copy()
