@@ -217,8 +217,8 @@ class FluidParams:
       value. The strip formula overstates the short links' added mass (each link is about as
       long as it is high, so the flow around it is three-dimensional), and the slightly
       buoyant fish swims at the surface, whose image (phi = 0 there at high frequency)
-      lowers the sway added mass. Strip theory (k_lateral = 1) with the other coefficients
-      refitted gives Table III MAE 0.021 at the same Fig. 17.
+      lowers the sway added mass. Strip theory (k_lateral = 1) with the other coefficients refitted gives Table III
+      MAE 0.021 at the same Fig. 17.
     """
 
     enabled: bool = True
