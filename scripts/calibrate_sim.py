@@ -52,8 +52,7 @@ reflective, finite-difference Jacobian):
     two figures. Each prints the parameters (and which sit on a bound), the 12 cells and the
     Fig. 18 shape check.
 
-(f) Optional (``--table3-tank``); its result is stored as the defaults of FluidParams and
-    FinParams (stages (b) and (e) then report around them): Table III as a tank trial. The
+(f) Optional (``--table3-tank``), fitted but not stored: Table III as a tank trial. The
     paper measured Table III in a 1.5 m glass tank; with the 0.44 m fish in it the CoM can
     travel about 1.06 m, which the Fig. 17 gait covers in about 7 s from rest, so the
     prototype's speeds cannot be second-half means of 10 s runs. Here each cell is the
@@ -65,10 +64,7 @@ reflective, finite-difference Jacobian):
     the Fig. 18 shape check.
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
-The fitted values are stored by hand as the defaults in tuna_sim/params.py: (a) for the
-pivot, (f) for the fluid and fin; (f) started from PRE_TANK_FLUID, the stage (b) values
-with the project's earlier choices for the rest (its ``fit_tank`` starts from the values it
-is given, the stored ones by default).
+The fitted values are stored by hand as the defaults in tuna_sim/params.py.
 """
 
 import argparse
@@ -295,11 +291,9 @@ def table3_tank(params: FishParams, duration: float = 10.0, column: str = 'tank_
     return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
 
 
-# Stage (f)'s result (December 2026, 2 x 40 evaluations from PRE_TANK_FLUID), stored as the
-# defaults: Table III tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral and
-# k_lateral within 2 % of their range from a bound.
-PRE_TANK_FLUID = {'cd_axial': 1.37, 'cf_lateral': 1.5, 'k_lateral': 1.0, 'k_lift': math.pi,
-                  'c_d0': 0.05, 'k_drag': 0.6, 'force_point': 0.25}
+# Stage (f)'s result (December 2026, from the stored fluid, 2 x 40 evaluations): Table III
+# tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral and k_lateral within 2 % of
+# their range from a bound.
 TANK_FLUID = {'cd_axial': 1.4287, 'cf_lateral': 1.9969, 'k_lateral': 0.5118, 'k_lift': 2.849,
               'c_d0': 0.0296, 'k_drag': 0.7533, 'force_point': 0.3091}
 

@@ -46,9 +46,9 @@ def test_closed_loop_paper_estimator_reaches_and_settles_later_than_fast(single_
     """Item 1 in 'paper' mode (FFT groups of 1024 samples): the errors as the paper measured
     them (one fit per 10.24 s group, over the last 20 s) within 0.02 deg / 0.25 deg, and the
     fast mode settles at least five times sooner."""
-    tr = bm.run_motion([(0.0, bm.SINGLE_JOINT)], 100.0, 'closed_loop', 'paper',
+    tr = bm.run_motion([(0.0, bm.SINGLE_JOINT)], 80.0, 'closed_loop', 'paper',
                        disturbance=bm.DISTURBANCE)
-    g = bm.group_errors(tr, 0, 80.0)
+    g = bm.group_errors(tr, 0, 60.0)
     assert g['groups'] >= 10
     assert g['amp_rms'] <= 0.02 * DEG and g['off_rms'] <= 0.25 * DEG
     fast_g = bm.group_errors(single_joint['closed_loop'], 0, 5.0)

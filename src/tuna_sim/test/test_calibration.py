@@ -67,29 +67,24 @@ def test_table3_with_the_prototype_drive_and_fitted_joint_friction() -> None:
     assert mae_stored > 0.05
 
 
-def test_table3_as_tank_trials_with_the_stored_fluid() -> None:
-    """Stage (f) of scripts/calibrate_sim.py, stored as the defaults: Table III as tank trials
-    from rest with the graph's drive within 0.02 m/s MAE, with Fig. 17 at the paper's
-    0.16 m/s and ~2 s. The fluid before stage (f) (PRE_TANK_FLUID) gives the same Fig. 17 but
-    misses Table III."""
+def test_table3_as_tank_trials_with_the_stage_f_fluid() -> None:
+    """Stage (f) of scripts/calibrate_sim.py (report only): Table III as tank trials from rest
+    with the graph's drive. Its fitted fluid (TANK_FLUID) meets 0.02 m/s MAE with Fig. 17 at
+    the paper's 0.16 m/s and ~2 s; the stored fluid does not (the gap the status notes
+    report)."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
     import calibrate_sim as cal
-    stored = FishParams()
-    got = {k: getattr(stored.fluid if k in cal.FLUID_FIELDS else stored.fin, k)
-           for k in cal.TANK_FLUID}
-    assert got == cal.TANK_FLUID
     ref = np.array([cal.TABLE3[f] for f in sorted(cal.TABLE3)])
-    before = cal.with_held_fluid(stored, cal.PRE_TANK_FLUID)
-    z, z_before = cal.table3_tank(stored), cal.table3_tank(before)
-    mae, mae_before = (float(np.mean(np.abs(x - ref))) for x in (z, z_before))
-    (speed, rise), (speed_b, rise_b) = cal.fig17(stored), cal.fig17(before)
-    print('\nTable III tank trials: stored MAE %.4f, before stage (f) %.4f; Fig. 17 %.4f m/s, '
-          'rise %.2f s (before %.4f, %.2f)\n%s'
-          % (mae, mae_before, speed, rise, speed_b, rise_b, np.round(z, 3)))
+    p = cal.with_held_fluid(FishParams(), cal.TANK_FLUID)
+    fitted = cal.table3_tank(p)
+    stored = cal.table3_tank(FishParams())
+    mae, mae_stored = (float(np.mean(np.abs(z - ref))) for z in (fitted, stored))
+    speed, rise = cal.fig17(p)
+    print('\nTable III tank trials: stage (f) fluid MAE %.4f, stored %.4f; Fig. 17 %.4f m/s, '
+          'rise %.2f s\n%s' % (mae, mae_stored, speed, rise, np.round(fitted, 3)))
     assert mae <= 0.02
     assert abs(speed - 0.16) <= 0.005 and abs(rise - 2.0) <= 0.25
-    assert abs(speed_b - 0.16) <= 0.005 and abs(rise_b - 2.0) <= 0.25
-    assert mae_before > 0.02
+    assert mae_stored > 0.02
 
 
 def test_table3_held_stage_sets_fluid_and_fin_and_runs_the_held_gait() -> None:

@@ -44,7 +44,7 @@ def test_free_floating_em_chain_keeps_com_and_zero_angular_momentum(fin: str) ->
 
 
 def test_added_mass_conserves_energy_in_inviscid_fluid() -> None:
-    params = FishParams(fluid=FluidParams(cd_axial=0.0, cf_lateral=0.0, k_lateral=1.0),
+    params = FishParams(fluid=FluidParams(cd_axial=0.0, cf_lateral=0.0),
                         fin=FinParams(area=0.0))
     model = ChainModel(params)
     assert model.added_y.sum() > 0.5

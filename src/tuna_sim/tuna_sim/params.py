@@ -4,10 +4,10 @@ Sources
 -------
 * Segment masses, lengths and drag reference areas: Table I of Wang et al., "Design and dynamic
   simulation of a bionic tuna fish driven by electromagnetic joints", Robotica 2021 (the paper).
-* Fluid and fin coefficients (the paper gives no values): fitted by scripts/calibrate_sim.py
-  stage (f) to Fig. 17 (0.16 m/s after ~2 s) and to Table III as tank trials; the air-pivot
-  rig (turntable inertia, bearing damping) by its stage (a) to Table II (see
-  :class:`FluidParams`, :class:`FinParams`, :class:`PivotParams` for the figures).
+* Lateral drag coefficient C_F = 1.5: project choice (the paper gives no values). Axial drag
+  C_D, fin lift factor k_lift and the air-pivot rig (turntable inertia, bearing damping):
+  fitted by scripts/calibrate_sim.py (see :class:`FluidParams`, :class:`FinParams`,
+  :class:`PivotParams` for the figures).
 * Heights and widths of the segments: project estimates from the paper's body envelope
   (450 x 120 x 60 mm, elliptic section with width:height = 2, narrowing to a caudal peduncle).
 * Passive caudal-fin joint (an option; the paper's fin is rigid): project estimates from the
@@ -196,37 +196,24 @@ class FluidParams:
       h is the span and there is no axial added mass (thin plate edge-on).
     ``enabled = False`` removes every fluid force (used by the conservation tests).
 
-    ``cd_axial``, ``cf_lateral`` and ``k_lateral`` (with the fin's k_lift, c_d0, k_drag and
-    force_point) are stage (f) of scripts/calibrate_sim.py: a least-squares fit to the
-    paper's Fig. 17 (ideal joints, 3 Hz, 0.3 pi, 0.26/0.26/0.12 rad: 0.16 m/s, "about 2 s"
-    of acceleration) and to its Table III as tank trials (EM joints at 13.5 V with the
-    graph's closed loop, each cell's speed from rest across the 1.5 m tank). Result:
-    Fig. 17 0.160 m/s, 90 % rise 2.02 s; Table III MAE 0.017 m/s. Before stage (f) (stage (b)
-    alone: C_D 1.37, k_lift pi, C_F 1.5, k_lateral 1, c_d0 0.05, k_drag 0.6, force point
-    0.25): the same Fig. 17 (0.160 m/s, 2.12 s), Table III MAE 0.022.
-    * cd_axial = 1.43 on Table I's S_x. The rise time is (m + m_ax) over the slope of
-      resistance minus thrust in the surge speed, so a ~2 s rise needs a steep resistance
-      (with C_D = 0.3, a streamlined hull's value, the rise is 4.7 s). It is read as the hull
-      value times the drag augmentation of an undulating body (boundary-layer thinning,
-      Lighthill 1971, Proc. R. Soc. B 179: factor ~3-5; Ehrenstein & Eloy 2013, J. Fluid
-      Mech. 718: ~4) plus the losses of the segment gaps and the pectoral fins that the
-      planar model lacks.
-    * cf_lateral = 2.0 on S_y, a 2-D flat plate broadside, at the top of the fit's range
-      (0.8-2.0): the flat-sided links and the peduncle meet the lateral flow like plates.
-    * k_lateral = 0.51, near the bottom of the fit's range (0.5-1.2): half the 2-D strip
-      value. The strip formula overstates the short links' added mass (each link is about as
-      long as it is high, so the flow around it is three-dimensional), and the slightly
-      buoyant fish swims at the surface, whose image (phi = 0 there at high frequency)
-      lowers the sway added mass. Strip theory (k_lateral = 1) with the other coefficients refitted gives Table III
-      MAE 0.021 at the same Fig. 17.
+    ``cd_axial`` = 1.37 on Table I's S_x: fitted by scripts/calibrate_sim.py (with k_lift of
+    :class:`FinParams`) to the paper's Fig. 17 (ideal joints, 3 Hz, 0.3 pi, 0.26/0.26/0.12
+    rad): steady speed 0.160 m/s and 90 % rise 2.12 s (paper: 0.16 m/s after "about 2 s";
+    before the fit, C_D = 0.3, k_lift = 0.95, k_axial 0.1: 0.154 m/s, 4.75 s). The rise time
+    is (m + m_ax) over the slope of resistance minus thrust in the surge speed, so a ~2 s
+    rise needs a steep resistance. 1.37 is high for a streamlined hull (C_D ~ 0.3 on S_x, the
+    previous value); it is read as that hull value times the drag augmentation of an
+    undulating body (boundary-layer thinning, Lighthill 1971, Proc. R. Soc. B 179: factor
+    ~3-5; Ehrenstein & Eloy 2013, J. Fluid Mech. 718: ~4) plus the losses of the segment
+    gaps and the pectoral fins that the planar model lacks. With C_D = 0.3 the rise is 4.7 s.
     """
 
     enabled: bool = True
     rho: float = 1000.0
-    cd_axial: float = 1.4287
-    cf_lateral: float = 1.9969
+    cd_axial: float = 1.37
+    cf_lateral: float = 1.5
     added_mass: bool = True
-    k_lateral: float = 0.5118
+    k_lateral: float = 1.0
     k_axial: float = 0.089
     fin_segment_drag: bool = False
 
@@ -243,22 +230,22 @@ class FinParams:
     acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
     the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
 
-    ``k_lift`` = 2.85, ``c_d0`` = 0.030, ``k_drag`` = 0.75 and ``force_point`` = 0.31: stage
-    (f) of scripts/calibrate_sim.py with :class:`FluidParams` (see there). Lift-based thrust
-    falls as the forward speed lowers the fin's angle of attack, which shortens the rise; the
-    fits to Fig. 17 push k_lift towards pi, the 2-D thin-airfoil slope (dC_L/dalpha = 2 pi).
+    ``k_lift`` = pi, the 2-D thin-airfoil slope (dC_L/dalpha = 2 pi), the upper bound of the
+    fit of scripts/calibrate_sim.py (with FluidParams.cd_axial) to the Fig. 17 speed
+    0.16 m/s and ~2 s rise: the fit ends on this bound (0.160 m/s, 2.12 s). Lift-based thrust
+    falls as the forward speed lowers the fin's angle of attack, which shortens the rise.
     Caveat: steady lifting-line theory for this fin's aspect ratio (span^2 / A ~ 1.6) gives
     only ~1.1 (Helmbold); the excess stands for unsteady (leading-edge vortex) lift of a
-    flapping fin, and C_L peaks at k_lift at 45 deg, above real foils' stall values. With
-    k_lift = 1.1 a 0.16 m/s fit (C_D 0.36) rises in 4.4 s. c_d0 is skin friction; k_drag
-    0.75 gives C_D(90 deg) = 1.53, a low-aspect-ratio flat plate broadside.
+    flapping fin, and C_L peaks at pi at 45 deg, above real foils' stall values. With
+    k_lift = 1.1 a 0.16 m/s fit (C_D 0.36) rises in 4.4 s. c_d0 = 0.05 (skin friction),
+    k_drag = 0.6 gives C_D(90 deg) = 1.25, a low-aspect-ratio flat plate broadside.
     """
 
     area: float = 0.00346
-    k_lift: float = 2.849
-    c_d0: float = 0.0296
-    k_drag: float = 0.7533
-    force_point: float = 0.3091
+    k_lift: float = math.pi
+    c_d0: float = 0.05
+    k_drag: float = 0.6
+    force_point: float = 0.25
 
 
 @dataclass(frozen=True)
