@@ -61,7 +61,12 @@ reflective, finite-difference Jacobian):
     (from rest until the fish has crossed the tank, or 10 s). Free: the parameters of
     stage (e); residuals as there, with Fig. 17 pulled onto the paper's 0.16 m/s and 2.0 s.
     Prints the stored model's cells, the fit, which parameters sit on a bound, Fig. 17 and
-    the Fig. 18 shape check.
+    the Fig. 18 shape check. Caveat: the cells include the gait corrector's first seconds,
+    which depend on its swing prior (tuna_cpg/swing_prior.py), identified on the stored
+    fluid; a fitted fluid needs the prior re-identified (bench/identify_swing.py) and the fit
+    repeated. Measured (December 2026): stored 0.0218; fit 0.0173 (TANK_FLUID) with the
+    stored prior, 0.0205 once the prior is re-identified for it, and a refit with that
+    prior 0.0204 (Fig. 17 0.160 m/s, 2.03 s in both).
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
@@ -291,9 +296,10 @@ def table3_tank(params: FishParams, duration: float = 10.0, column: str = 'tank_
     return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
 
 
-# Stage (f)'s result (December 2026, from the stored fluid, 2 x 40 evaluations): Table III
-# tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral and k_lateral within 2 % of
-# their range from a bound.
+# Stage (f)'s result (December 2026, from the stored fluid, 2 x 40 evaluations, with the
+# stored swing prior): Table III tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral
+# and k_lateral within 2 % of their range from a bound. Not stored as the defaults: with
+# the prior re-identified for it, 0.0205 (see the module docstring).
 TANK_FLUID = {'cd_axial': 1.4287, 'cf_lateral': 1.9969, 'k_lateral': 0.5118, 'k_lift': 2.849,
               'c_d0': 0.0296, 'k_drag': 0.7533, 'force_point': 0.3091}
 

@@ -67,24 +67,23 @@ def test_table3_with_the_prototype_drive_and_fitted_joint_friction() -> None:
     assert mae_stored > 0.05
 
 
-def test_table3_as_tank_trials_with_the_stage_f_fluid() -> None:
-    """Stage (f) of scripts/calibrate_sim.py (report only): Table III as tank trials from rest
-    with the graph's drive. Its fitted fluid (TANK_FLUID) meets 0.02 m/s MAE with Fig. 17 at
-    the paper's 0.16 m/s and ~2 s; the stored fluid does not (the gap the status notes
-    report)."""
+def test_table3_as_tank_trials_with_the_graph_drive() -> None:
+    """Stage (f) of scripts/calibrate_sim.py (report only): Table III as tank trials from
+    rest with the graph's drive. Each cell is the sweep's tank_speed_mps of the closed-loop
+    EM run; from rest the 3 Hz trials are slower than the second-half means. The stored
+    model misses 0.02 m/s MAE this way too (0.022, the gap the status notes report)."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
     import calibrate_sim as cal
     ref = np.array([cal.TABLE3[f] for f in sorted(cal.TABLE3)])
-    p = cal.with_held_fluid(FishParams(), cal.TANK_FLUID)
-    fitted = cal.table3_tank(p)
-    stored = cal.table3_tank(FishParams())
-    mae, mae_stored = (float(np.mean(np.abs(z - ref))) for z in (fitted, stored))
-    speed, rise = cal.fig17(p)
-    print('\nTable III tank trials: stage (f) fluid MAE %.4f, stored %.4f; Fig. 17 %.4f m/s, '
-          'rise %.2f s\n%s' % (mae, mae_stored, speed, rise, np.round(fitted, 3)))
-    assert mae <= 0.02
-    assert abs(speed - 0.16) <= 0.005 and abs(rise - 2.0) <= 0.25
-    assert mae_stored > 0.02
+    tank = cal.table3_tank(FishParams())
+    half = cal.table3_tank(FishParams(), column='speed_mps')
+    cfg = sweep.SweepConfig(joints='em', controller_mode='closed_loop')
+    assert tank[1, 3] == sweep.run_cell(3.0, 0.3, cfg)['tank_speed_mps']
+    mae, mae_half = (float(np.mean(np.abs(z - ref))) for z in (tank, half))
+    print('\nTable III, graph drive: tank trials MAE %.4f, second half %.4f\n%s'
+          % (mae, mae_half, np.round(tank, 3)))
+    assert np.all(tank[1] < half[1])
+    assert mae < mae_half
 
 
 def test_table3_held_stage_sets_fluid_and_fin_and_runs_the_held_gait() -> None:
