@@ -1,7 +1,7 @@
 """Calibrate the simulator's free parameters against the paper's figures (ideal joints).
 
     scripts/with-env python scripts/calibrate_sim.py [--quick] [--table3] [--table3-fit]
-        [--table3-held] [--table3-tank]
+        [--table3-held]
 
 Stages (each a bounded least-squares fit with scipy.optimize.least_squares, trust-region
 reflective, finite-difference Jacobian):
@@ -27,18 +27,23 @@ reflective, finite-difference Jacobian):
     moves t90 by only ~0.3 s over 0 .. 0.1.
 
 (c) Optional (``--table3``), report only, no fit: Table III speeds with the EM joints at
-    13.5 V driven by the CPG and the joint controllers of the sweep's 'em' mode.
+    13.5 V driven by the graph's closed loop (CPG, gait corrector, controllers: it holds the
+    commanded gait), as second-half means and as tank trials (see (d)).
 
-(d) Optional (``--table3-fit``), fitted but not stored: Table III with the prototype's drive.
-    The prototype's FFT + PID loops update once per 10.24 s group, so inside a 10 s run its
-    joints run on the inner servo alone (the sweep's 'open_loop'); the graph's closed loop
-    holds the commanded gait and so swims like the ideal joints (0.16 m/s at the Fig. 17
-    point, not the prototype's 0.12). Free: the coil torque constant scale (k0 x s) in
+(d) Optional (``--table3-fit``); its result is stored as the joint defaults of
+    EMJointParams: Table III as the prototype was driven and measured. The prototype's
+    FFT + PID loops update once per 10.24 s group, so inside a 10 s trial its joints run on
+    the inner servo alone (the sweep's 'open_loop'; the graph's closed loop holds the
+    commanded gait and so swims like the ideal joints, 0.16 m/s at the Fig. 17 point, not
+    the prototype's 0.12). The speeds are tank trials (the sweep's tank_speed_mps): the
+    paper's 1.5 m tank leaves the 0.44 m fish about 1.06 m of travel, which the Fig. 17 gait
+    covers in about 7 s from rest, so its 3 Hz speeds cannot be second-half means of 10 s
+    runs. Free: the coil torque constant scale (k0 x s of EARLIER_JOINT's 0.15 N m/A) in
     [0.3, 2], the joint viscous friction b in [0, 0.2] N m s/rad and the Coulomb friction in
-    [0, 0.1] N m (seals, skin and bearings: unknown for the prototype). Residuals: the 12
-    speeds minus the paper's. The result is printed, not stored as the defaults: the graph's
-    closed loop, its identified swing prior (bench/identify_swing.py) and the motion figures
-    of docs/control.md are tuned on the stored joint and would have to be redone with it.
+    [0, 0.1] N m (seals, skin and bearings: unknown for the prototype); the coil's R, L and
+    current limit stay at their design estimate. Residuals: the 12 speeds minus the paper's.
+    The graph's swing priors (bench/identify_swing.py) and the motion figures of
+    docs/control.md were redone on the result.
 
 (e) Optional (``--table3-held``), fitted but not stored: can a fluid calibration meet
     Table III and Fig. 17 at once when the joints hold the commanded gait (what the graph's
@@ -51,22 +56,6 @@ reflective, finite-difference Jacobian):
     (0.16 m/s, 2 s) to the edge of the tolerance (0.14 m/s, 3 s): the trade-off between the
     two figures. Each prints the parameters (and which sit on a bound), the 12 cells and the
     Fig. 18 shape check.
-
-(f) Optional (``--table3-tank``), fitted but not stored: Table III as a tank trial. The
-    paper measured Table III in a 1.5 m glass tank; with the 0.44 m fish in it the CoM can
-    travel about 1.06 m, which the Fig. 17 gait covers in about 7 s from rest, so the
-    prototype's speeds cannot be second-half means of 10 s runs. Here each cell is the
-    graph's drive (EM joints at 13.5 V, CPG, gait corrector and controllers: the sweep's
-    'closed_loop', the default of ``tuna run``) and its speed the sweep's tank_speed_mps
-    (from rest until the fish has crossed the tank, or 10 s). Free: the parameters of
-    stage (e); residuals as there, with Fig. 17 pulled onto the paper's 0.16 m/s and 2.0 s.
-    Prints the stored model's cells, the fit, which parameters sit on a bound, Fig. 17 and
-    the Fig. 18 shape check. Caveat: the cells include the gait corrector's first seconds,
-    which depend on its swing prior (tuna_cpg/swing_prior.py), identified on the stored
-    fluid; a fitted fluid needs the prior re-identified (bench/identify_swing.py) and the fit
-    repeated. Measured (December 2026): stored 0.0218; fit 0.0173 (TANK_FLUID) with the
-    stored prior, 0.0205 once the prior is re-identified for it, and a refit with that
-    prior 0.0204 (Fig. 17 0.160 m/s, 2.03 s in both).
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
@@ -166,41 +155,41 @@ def fit_fluid(params: FishParams, duration: float) -> Tuple[np.ndarray, np.ndarr
     return sol.x, sol.fun, sol.nfev
 
 
-def table3(params: FishParams, duration: float) -> np.ndarray:
-    """Table III cells (2, 6) in m/s with EM joints, CPG and controllers at 13.5 V."""
-    cfg = sweep.SweepConfig(duration=duration, joints='em', params=params)
-    return np.array([[sweep.run_cell(f, lag, cfg)['speed_mps'] for lag in LAGS]
-                     for f in sorted(TABLE3)])
-
-
 PROTO_BOUNDS = ((0.3, 0.0, 0.0), (2.0, 0.2, 0.1))  # (k0 scale, viscous, Coulomb)
-# Stage (d)'s result (December 2026, 11 evaluations from (1.46, 0.092, 0.05)): MAE 0.019 m/s,
-# Coulomb at its bound. Not stored as the defaults (see the module docstring).
-PROTOTYPE_JOINT = (1.37, 0.066, 0.10)
+# The joint before stage (d): the coil design estimate (k0 N m/A, viscous N m s/rad,
+# Coulomb N m). Stage (d) scales k0 from it.
+EARLIER_JOINT = (0.15, 0.002, 0.005)
+# Stage (d)'s start and result (December 2026, from (0.8, 0.06, 0.005); starts (1.46, 0.092,
+# 0.05) and (1.0, 0.03, 0.01) end within 0.0003 m/s of it): Table III tank MAE 0.0136 m/s,
+# no parameter on a bound. Stored as the defaults (k0 = 0.15 x 1.6768 = 0.25152 N m/A).
+PROTO_START = (0.8, 0.06, 0.005)
+PROTOTYPE_JOINT = (1.6768, 0.0734, 0.0034)
 
 
 def with_joint(params: FishParams, k0_scale: float, viscous: float, coulomb: float
                ) -> FishParams:
-    """Copy with the coil torque constant scaled and the joint friction changed."""
-    j = params.joint
-    return replace(params, joint=replace(j, k0=j.k0 * k0_scale, viscous=viscous,
-                                         coulomb=coulomb))
+    """Copy with the coil torque constant k0 = EARLIER_JOINT's x k0_scale and the joint
+    friction changed."""
+    return replace(params, joint=replace(params.joint, k0=EARLIER_JOINT[0] * k0_scale,
+                                         viscous=viscous, coulomb=coulomb))
 
 
-def table3_prototype(params: FishParams, duration: float = 10.0) -> np.ndarray:
-    """Table III cells (2, 6) as the prototype was driven: its controllers (FFT groups of
-    10.24 s) make no correction inside a 10 s run, so the joints run on the inner servo
-    alone (the sweep's 'open_loop')."""
+def table3_prototype(params: FishParams, duration: float = 10.0, column: str = 'tank_speed_mps'
+                     ) -> np.ndarray:
+    """Table III cells (2, 6) as the prototype was driven and measured: its controllers (FFT
+    groups of 10.24 s) make no correction inside a 10 s trial, so the joints run on the inner
+    servo alone (the sweep's 'open_loop'); speeds as tank trials (tank_speed_mps; ``column``
+    'speed_mps' gives the second-half means)."""
     cfg = sweep.SweepConfig(duration=duration, joints='em', params=params,
                             controller_mode='open_loop')
     rows = sweep.run_grid(sorted(TABLE3), LAGS, cfg)
-    return np.array([r['speed_mps'] for r in rows]).reshape(len(TABLE3), len(LAGS))
+    return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
 
 
-def fit_prototype(params: FishParams, x0: Sequence[float] = (0.8, 0.06, 0.005)
+def fit_prototype(params: FishParams, x0: Sequence[float] = PROTO_START
                   ) -> Tuple[np.ndarray, np.ndarray, int]:
-    """Least-squares fit of (k0 scale, viscous N m s/rad, Coulomb N m) to Table III with the
-    prototype's drive (:func:`table3_prototype`); report only, see the module docstring."""
+    """Stage (d): least-squares fit of (k0 scale, viscous N m s/rad, Coulomb N m) to
+    Table III with the prototype's drive (:func:`table3_prototype`)."""
     target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
 
     def res(x: Sequence[float]) -> np.ndarray:
@@ -285,8 +274,8 @@ def fit_held(params: FishParams, fig17_target: Tuple[float, float]
     return best[1], nfev, best[2]
 
 
-def table3_tank(params: FishParams, duration: float = 10.0, column: str = 'tank_speed_mps'
-                ) -> np.ndarray:
+def table3_graph(params: FishParams, duration: float = 10.0,
+                 column: str = 'tank_speed_mps') -> np.ndarray:
     """Table III cells (2, 6) as tank trials (m/s, the sweep's tank_speed_mps; ``column``
     'speed_mps' gives the second-half means instead) with the graph's drive: EM joints at
     13.5 V, CPG, gait corrector and controllers."""
@@ -294,45 +283,6 @@ def table3_tank(params: FishParams, duration: float = 10.0, column: str = 'tank_
                             controller_mode='closed_loop')
     rows = sweep.run_grid(sorted(TABLE3), LAGS, cfg)
     return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
-
-
-# Stage (f)'s result (December 2026, from the stored fluid, 2 x 40 evaluations, with the
-# stored swing prior): Table III tank MAE 0.0173 m/s, Fig. 17 0.160 m/s / 2.02 s; cf_lateral
-# and k_lateral within 2 % of their range from a bound. Not stored as the defaults: with
-# the prior re-identified for it, 0.0205 (see the module docstring).
-TANK_FLUID = {'cd_axial': 1.4287, 'cf_lateral': 1.9969, 'k_lateral': 0.5118, 'k_lift': 2.849,
-              'c_d0': 0.0296, 'k_drag': 0.7533, 'force_point': 0.3091}
-
-
-def fit_tank(params: FishParams) -> Tuple[dict, int, float]:
-    """Stage (f): least squares of :data:`HELD_BOUNDS` on the tank-trial Table III
-    (:func:`table3_tank`) with Fig. 17 pulled onto the paper's 0.16 m/s and 2.0 s (weights
-    raised in a second pass) from the stored values; returns (values, evaluations, MAE)."""
-    names = list(HELD_BOUNDS)
-    lo = np.array([HELD_BOUNDS[k][0] for k in names])
-    hi = np.array([HELD_BOUNDS[k][1] for k in names])
-    target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
-    seen = {}
-
-    def res(x: Sequence[float], sv: float, sr: float) -> np.ndarray:
-        key = tuple(np.round(x, 12))
-        if key not in seen:
-            p = with_held_fluid(params, dict(zip(names, map(float, x))))
-            v, rise = fig17(p)
-            seen[key] = (table3_tank(p).ravel() - target, v,
-                         rise if math.isfinite(rise) else 10.0)
-        z, v, rise = seen[key]
-        return np.concatenate([z / 0.01, [(v - FIG17_SPEED) / sv, (rise - FIG17_RISE) / sr]])
-
-    stored = {k: getattr(params.fluid if k in FLUID_FIELDS else params.fin, k) for k in names}
-    x = np.clip([stored[k] for k in names], lo + 1e-6, hi - 1e-6)
-    nfev = 0
-    for sv, sr in ((4e-3, 0.2), (1e-3, 0.05)):
-        sol = least_squares(res, x, args=(sv, sr), bounds=(lo, hi), x_scale=hi - lo,
-                            diff_step=2e-3, loss='soft_l1', xtol=1e-4, ftol=1e-5, max_nfev=40)
-        x, nfev = sol.x, nfev + sol.nfev
-    z = seen[tuple(np.round(x, 12))][0]
-    return dict(zip(names, map(float, x))), nfev, float(np.mean(np.abs(z)))
 
 
 def _on_bound(values: dict, tol: float = 1e-3) -> list:
@@ -367,13 +317,10 @@ def main() -> int:
     ap.add_argument('--table3', action='store_true', help='also report Table III (EM joints)')
     ap.add_argument('--table3-fit', action='store_true',
                     help='also fit the joint friction and coil constant to Table III with the '
-                    "prototype's drive (report only)")
+                    "prototype's drive (stage d)")
     ap.add_argument('--table3-held', action='store_true',
                     help='also fit the fluid to Table III with the gait held, at three Fig. 17 '
                     'targets (report only)')
-    ap.add_argument('--table3-tank', action='store_true',
-                    help='also fit the fluid to Table III as tank trials with the graph\'s drive '
-                    '(report only)')
     a = ap.parse_args()
     pdur = 3.0 if a.quick else a.pivot_duration
     t_start = time.perf_counter()
@@ -420,19 +367,26 @@ def main() -> int:
     if a.table3:
         print('\n== (c) Table III, EM joints + CPG + controllers at 13.5 V (report only) ==')
         ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
-        _show('Table III speed (m/s, second half of 10 s)', table3(fitted, 10.0), ref3)
-        _show('Table III as tank trials (graph drive, m/s)', table3_tank(fitted), ref3)
+        _show('Table III speed (m/s, second half of 10 s)',
+              table3_graph(fitted, column='speed_mps'), ref3)
+        _show("Table III as tank trials (the graph's closed loop, m/s)", table3_graph(fitted),
+              ref3)
     if a.table3_fit:
-        print("\n== (d) Table III with the prototype's drive (servo only), joint fit "
-              '(report only) ==')
+        print("\n== (d) Table III with the prototype's drive (servo only) as tank trials, "
+              'joint fit ==')
         ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
-        _show('stored joint (k0 %.3f, b %.4f, Coulomb %.4f)'
+        _show('before: the coil estimate (k0 %.3f, b %.4f, Coulomb %.4f)' % EARLIER_JOINT,
+              table3_prototype(with_joint(fitted, 1.0, *EARLIER_JOINT[1:])), ref3)
+        _show('stored joint (k0 %.4f, b %.4f, Coulomb %.4f)'
               % (defaults.joint.k0, defaults.joint.viscous, defaults.joint.coulomb),
               table3_prototype(fitted), ref3)
         xj, rj, nfj = fit_prototype(fitted)
-        print('fitted: k0 x %.3f, viscous %.4f N m s/rad, Coulomb %.4f N m (%d evaluations; '
-              'bounds %s .. %s)' % (xj[0], xj[1], xj[2], nfj, PROTO_BOUNDS[0], PROTO_BOUNDS[1]))
-        _show('after', rj.reshape(ref3.shape) + ref3, ref3)
+        print('fitted: k0 x %.4f (%.4f N m/A), viscous %.4f N m s/rad, Coulomb %.4f N m (%d '
+              'evaluations; bounds %s .. %s)' % (xj[0], xj[0] * EARLIER_JOINT[0], xj[1], xj[2],
+                                                 nfj, PROTO_BOUNDS[0], PROTO_BOUNDS[1]))
+        _show('after (tank trials)', rj.reshape(ref3.shape) + ref3, ref3)
+        _show('after (second half of 10 s)',
+              table3_prototype(with_joint(fitted, *xj), column='speed_mps'), ref3)
     if a.table3_held:
         print('\n== (e) Table III with the gait held (ideal joints), fluid fit at Fig. 17 '
               'targets (report only) ==')
@@ -450,22 +404,6 @@ def main() -> int:
             print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'
                   % (v, rise, 'holds' if fig18_shape_ok(p) else 'fails'))
             _show('  Table III', table3_held(p), ref3)
-    if a.table3_tank:
-        print('\n== (f) Table III as tank trials (graph drive), fluid fit with Fig. 17 at the '
-              "paper's figures (report only) ==")
-        ref3 = np.array([TABLE3[f] for f in sorted(TABLE3)])
-        _show('stored fluid', table3_tank(fitted), ref3)
-        xt, nft, _ = fit_tank(fitted)
-        p = with_held_fluid(fitted, xt)
-        v, rise = fig17(p)
-        shown = ', '.join('%s %.4g' % kv for kv in xt.items())
-        print('fitted (%d evaluations): %s' % (nft, shown))
-        print('  within 2 %% of the range from a bound: %s'
-              % (', '.join(_on_bound(xt, 0.02)) or 'none'))
-        print('  Fig. 17: speed %.4f m/s, rise %.2f s; Fig. 18 shape %s'
-              % (v, rise, 'holds' if fig18_shape_ok(p) else 'fails'))
-        _show('  Table III (tank trials)', table3_tank(p), ref3)
-        _show('  Table III (second half of 10 s)', table3_tank(p, column='speed_mps'), ref3)
     print('\nruntime %.1f s' % (time.perf_counter() - t_start))
     return 0
 

@@ -51,32 +51,64 @@ def test_speed_rise_helper_on_a_known_curve() -> None:
     assert math.isnan(sweep.speed_rise(f, run, 1.5)[1])
 
 
-def test_table3_with_the_prototype_drive_and_fitted_joint_friction() -> None:
-    """Stage (d) of scripts/calibrate_sim.py: with the prototype's drive (servo only inside a
-    10 s run) and its fitted joint (PROTOTYPE_JOINT) Table III is within 0.02 m/s MAE; the
-    stored joint is not (the gap the status notes report)."""
+def test_table3_with_the_prototype_drive_and_the_stored_joint() -> None:
+    """Item 4 of the simulator issue, stage (d) of scripts/calibrate_sim.py (stored as the
+    joint defaults): EM joints at 13.5 V driven as the prototype drove them (its FFT + PID
+    makes no correction inside a 10 s trial: the servo alone) and measured as it was (tank
+    trials from rest) are within 0.02 m/s MAE of Table III. The coil estimate the fit
+    started from is not. The joint amplitudes fall with frequency (coil, joint and fluid
+    model; nothing depends on frequency by formula), and the paper's controllers with the
+    joint-level loops give the same cells as the servo alone inside the trial."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
     import calibrate_sim as cal
+    stored = FishParams()
+    assert cal.with_joint(stored, *cal.PROTOTYPE_JOINT) == stored
     ref = np.array([cal.TABLE3[f] for f in sorted(cal.TABLE3)])
-    fitted = cal.table3_prototype(cal.with_joint(FishParams(), *cal.PROTOTYPE_JOINT))
-    stored = cal.table3_prototype(FishParams())
-    mae, mae_stored = (float(np.mean(np.abs(z - ref))) for z in (fitted, stored))
-    print('\nTable III, prototype drive: fitted joint MAE %.4f, stored joint %.4f\n%s'
-          % (mae, mae_stored, np.round(fitted, 3)))
+    z = cal.table3_prototype(stored)
+    z_before = cal.table3_prototype(cal.with_joint(stored, 1.0, *cal.EARLIER_JOINT[1:]))
+    mae, mae_before = (float(np.mean(np.abs(x - ref))) for x in (z, z_before))
+    print('\nTable III, prototype drive, tank trials: stored joint MAE %.4f, coil estimate '
+          '%.4f\n%s' % (mae, mae_before, np.round(z, 3)))
     assert mae <= 0.02
-    assert mae_stored > 0.05
+    assert mae_before > 0.03
+    cfg = sweep.SweepConfig(joints='em', controller_mode='open_loop')
+    amp1 = [sweep.run_cell(f, 0.3, cfg)['amplitude1_rad'] for f in (1.0, 3.0, 5.0)]
+    assert amp1[0] > 0.9 * 0.26 and amp1[1] < 0.8 * 0.26 and amp1[2] < 0.5 * amp1[1]
+
+
+def test_paper_controllers_run_on_the_servo_alone_inside_a_10_s_trial() -> None:
+    """The prototype's loops (estimator 'paper', per-joint swing loop, no gait corrector)
+    make their first correction after the first 1024-sample group: a 10 s run equals the
+    servo alone (the sweep's 'open_loop') bit for bit."""
+    from tuna_cpg.cpg import GaitCommand
+    from tuna_joint_control.controller import JointControllerConfig
+    from tuna_sim.params import COMMAND_DELAY_S
+    from tuna_sim.simulator import FishSimulator
+    from tuna_sim.stack import ControlStack
+    cmd = GaitCommand(3.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))
+    angles = []
+    for mode in ('open_loop', 'closed_loop'):
+        def config(i: int, mode: str = mode) -> JointControllerConfig:
+            return JointControllerConfig(mode=mode, estimator='paper', swing_loop='joint')
+        stack = ControlStack.build(cmd, mode, 'paper', config=config, corrector=None)
+        sim = FishSimulator(FishParams(), joints='em', seed=0, dt=0.002)
+        for _ in range(1000):
+            step = stack.control(sim.t, sim.sensors.hall(sim.joint_angles()), 0.01)
+            sim.step_command(0.01, step.volts, step.drive_mode, COMMAND_DELAY_S)
+            stack.advance(0.01)
+        angles.append(sim.joint_angles().copy())
+    assert np.array_equal(angles[0], angles[1])
 
 
 def test_table3_as_tank_trials_with_the_graph_drive() -> None:
-    """Stage (f) of scripts/calibrate_sim.py (report only): Table III as tank trials from
-    rest with the graph's drive. Each cell is the sweep's tank_speed_mps of the closed-loop
-    EM run; from rest the 3 Hz trials are slower than the second-half means. The stored
-    model misses 0.02 m/s MAE this way too (0.022, the gap the status notes report)."""
+    """Stage (c) of scripts/calibrate_sim.py (report only): Table III with the graph's
+    closed loop, which holds the commanded gait. From rest the 3 Hz tank trials are slower
+    than the second-half means, and the held gait swims faster than the prototype did."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', '..', '..', 'scripts'))
     import calibrate_sim as cal
     ref = np.array([cal.TABLE3[f] for f in sorted(cal.TABLE3)])
-    tank = cal.table3_tank(FishParams())
-    half = cal.table3_tank(FishParams(), column='speed_mps')
+    tank = cal.table3_graph(FishParams())
+    half = cal.table3_graph(FishParams(), column='speed_mps')
     cfg = sweep.SweepConfig(joints='em', controller_mode='closed_loop')
     assert tank[1, 3] == sweep.run_cell(3.0, 0.3, cfg)['tank_speed_mps']
     mae, mae_half = (float(np.mean(np.abs(z - ref))) for z in (tank, half))
@@ -84,6 +116,7 @@ def test_table3_as_tank_trials_with_the_graph_drive() -> None:
           % (mae, mae_half, np.round(tank, 3)))
     assert np.all(tank[1] < half[1])
     assert mae < mae_half
+    assert tank[1, 3] > ref[1, 3] + 0.01
 
 
 def test_table3_held_stage_sets_fluid_and_fin_and_runs_the_held_gait() -> None:

@@ -15,7 +15,7 @@ def _p_servo(sim: FishSimulator, kp: float, duration: float) -> None:
 def test_offset_torque_shifts_servo_equilibrium_by_predicted_amount() -> None:
     # Static balance of a P voltage servo V = -kp theta at rest (no back-EMF, no fluid
     # force): k_t(theta) (-kp theta / R) + tau_off = 0  ->  theta = tau_off R / (k_t kp).
-    offs = (0.05, -0.03, 0.0)
+    offs = (0.08, -0.05, 0.0)
     kp = 150.0
     p = FishParams().with_disturbance(offset_torque=offs)
     sim = FishSimulator(p, joints='em', env='water')
@@ -42,7 +42,7 @@ def _swing_amplitude(p: FishParams) -> float:
     return 0.5 * float(np.ptp(th))
 
 
-@pytest.mark.parametrize('field, value', [('extra_viscous', 0.01), ('extra_coulomb', 0.03)])
+@pytest.mark.parametrize('field, value', [('extra_viscous', 0.05), ('extra_coulomb', 0.03)])
 def test_extra_friction_reduces_open_loop_swing(field: str, value: float) -> None:
     a0 = _swing_amplitude(FishParams())
     a1 = _swing_amplitude(FishParams().with_disturbance(**{field: value}))

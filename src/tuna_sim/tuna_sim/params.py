@@ -12,9 +12,10 @@ Sources
   (450 x 120 x 60 mm, elliptic section with width:height = 2, narrowing to a caudal peduncle).
 * Passive caudal-fin joint (an option; the paper's fin is rigid): project estimates from the
   fin's natural frequency in water and robot-fish literature (see :class:`BodyParams`).
-* Electromagnetic joint values: project choice, sized so that a PD voltage servo on a 13.5 V bus
-  reaches the Fig. 17 gait amplitudes at 1-3 Hz in water and falls short at 4-5 Hz
-  (see :class:`EMJointParams`).
+* Electromagnetic joints: coil resistance, inductance and current limit are project estimates
+  from a coil design; the torque constant and the joint friction are fitted by
+  scripts/calibrate_sim.py stage (d) to Table III as the prototype was driven (see
+  :class:`EMJointParams`).
 
 All lengths in m, masses in kg, areas in m^2, angles in rad, voltages in V, currents in A.
 """
@@ -269,11 +270,21 @@ class EMJointParams:
         torque is 1.6x cruise, at 0.8x the torque per amp (less efficient).
 
     Values: a coil of ~300 turns of 0.5 mm wire in a 0.3 T gap with two 26 mm active sides
-    at ~30 mm lever arm gives k0 ~ 0.15 N m/A, R ~ 2.4 ohm and (air core) L ~ 3 mH
-    (tau_e = 1.25 ms, fast enough for a 1 kHz PD loop on the light tail modes). i_max = 6 A
-    per coil (inside the Maxwell study's 0-10 A). Stall torque at 13.5 V is ~1 N m. The
-    ideal-joint Fig. 17 gait needs ~0.4 N m peak at 3 Hz (2-3 A, ~6 V) but ~1.1 N m at 5 Hz
-    (torque ~ f^2), so the bridge saturates between 4 and 5 Hz on 13.5 V.
+    at ~30 mm lever arm gives R ~ 2.4 ohm, (air core) L ~ 3 mH (tau_e = 1.25 ms, fast
+    enough for a 1 kHz PD loop on the light tail modes) and k0 ~ 0.15 N m/A. i_max = 6 A
+    per coil (inside the Maxwell study's 0-10 A). k0, b and tau_c are stage (d) of
+    scripts/calibrate_sim.py: a least-squares fit to the paper's Table III as the prototype
+    drove its joints (its FFT + PID loop acts once per 10.24 s group, so inside a 10 s trial
+    the joints run on the servo alone: the controllers' open_loop mode) and measured it (a
+    trial from rest across the 1.5 m tank: the sweep's tank_speed_mps). From the coil
+    estimate (k0 0.15, b 0.002, tau_c 0.005) it ends at k0 = 0.25152 N m/A (x 1.68: more
+    turns or a stronger gap field than the estimate), b = 0.0734 N m s/rad (the joints swing
+    under the body's skin and seals, in water) and tau_c = 0.0034 N m, with Table III MAE
+    0.014 m/s (0.040 before). With that drive the joint amplitudes fall with frequency
+    (joint 1: 0.25 rad at 1 Hz, 0.17 at 3 Hz, 0.05 at 5 Hz, commanded 0.26) and the phase
+    lags shrink (0.28 -> 0.22 pi), as the paper reports for the prototype; the closed loop
+    restores the gait. Stall torque at 13.5 V is ~1.4 N m; the closed loop's Fig. 17 gait
+    at 5 Hz differs by under 2 % in amplitude between 13.5 V and 35 V.
 
     Mechanics: viscous friction b (N m s/rad), Coulomb friction tau_c smoothed with
     tanh(thetadot / w_coulomb), hard stops at +-theta_stop as a one-sided spring-damper
@@ -282,15 +293,15 @@ class EMJointParams:
 
     resistance: float = 2.4
     inductance: float = 0.003
-    k0: float = 0.15
+    k0: float = 0.25152
     k1: float = 0.4
     theta_ref: float = math.radians(10.0)
     theta_sat: float = math.radians(20.0)
     burst_coil2: float = 0.6
     i_max: float = 6.0
     v_bus: float = 13.5
-    viscous: float = 0.002
-    coulomb: float = 0.005
+    viscous: float = 0.0734
+    coulomb: float = 0.0034
     w_coulomb: float = 0.05
     theta_stop: float = 0.6
     k_stop: float = 100.0
