@@ -145,8 +145,8 @@ def test_air_pivot_prior_holds_the_gait_sooner_than_the_water_prior():
     """In air on the pivot the joints carry no fluid load: the stack picks the corrector prior
     identified there (tuna_cpg.swing_prior.priors; the launcher sets the cpg node's
     correction_prior_env from sim.env), which holds the 3 Hz gait within 12 s. (With the
-    joint calibrated to Table III, whose damping dominates the fluid load, the water prior
-    does about as well there: 0.4 % against 0.4 %.)"""
+    joint calibrated to Table III the water prior does about as well there: 0.4 % against
+    0.4 %.)"""
     from tuna_cpg.swing_prior import priors
     from tuna_sim.stack import ControlStack
     cmd = bm.GaitCommand(3.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))

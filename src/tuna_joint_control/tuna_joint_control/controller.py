@@ -92,8 +92,8 @@ class ServoGains:
     """Inner PD voltage servo: kp (V/rad), kd (V s/rad), feed-forward ff_velocity (V s/rad)
     on thetadot_r and ff_offset (V/rad) on the offset reference x_r.
 
-    Defaults are placeholders of the right order for a 0.08 N m/A, 1.2 ohm coil on 13.5 V;
-    tune them on the joint model."""
+    Defaults: tuned on the simulator's joint (tuna_sim EMJointParams, 2.4 ohm coil on
+    13.5 V; docs/control.md)."""
 
     kp: float = 20.0
     kd: float = 0.3
