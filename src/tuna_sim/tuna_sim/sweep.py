@@ -60,7 +60,7 @@ class SweepConfig:
     """Everything of a cell except (frequency, phase lag); SI units, rad.
 
     dt (s) is the integrator step: 2 ms, where halving it moves the Fig. 17 speed by
-    ~3e-4 % with EM joints and ~1e-8 % with ideal joints (bench/bench_sim.py); with the
+    ~1e-4 % with EM joints and ~1e-8 % with ideal joints (bench/bench_sim.py); with the
     passive fin joint 1 ms and 2 ms differ by under 0.05 % in speed. tank_length (m) sets
     the tank trial of ``tank_speed_mps``.
     """
