@@ -280,8 +280,10 @@ class EMJointParams:
     estimate (k0 0.15, b 0.002, tau_c 0.005) it ends at k0 = 0.25152 N m/A (x 1.68: more
     turns or a stronger gap field than the estimate), b = 0.0734 N m s/rad (the joints swing
     under the body's skin and seals, in water) and tau_c = 0.0034 N m, with Table III MAE
-    0.014 m/s (0.040 before). With that drive the joint amplitudes fall with frequency
-    (joint 1: 0.25 rad at 1 Hz, 0.17 at 3 Hz, 0.05 at 5 Hz, commanded 0.26) and the phase
+    0.014 m/s (0.040 before). tau_c is poorly determined: other starts end at 0.001-0.043
+    N m (with k0 x 1.62-1.68, b 0.060-0.074) within 0.0003 m/s of the same MAE. With that
+    drive the joint amplitudes fall with frequency (joint 1: 0.25 rad at 1 Hz, 0.17 at
+    3 Hz, 0.05 at 5 Hz, commanded 0.26) and the phase
     lags shrink (0.28 -> 0.22 pi), as the paper reports for the prototype; the closed loop
     restores the gait. Stall torque at 13.5 V is ~1.4 N m; the closed loop's Fig. 17 gait
     at 5 Hz differs by under 2 % in amplitude between 13.5 V and 35 V.
