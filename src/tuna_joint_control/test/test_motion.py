@@ -162,4 +162,4 @@ def test_air_pivot_prior_holds_the_gait_sooner_than_the_water_prior():
     print('\nair pivot, 8-12 s: air prior amplitude %.3f lag %.4f pi; water prior %.3f %.4f pi'
           % (air + water))
     assert air[0] < 0.03 and air[1] < 0.02
-    assert ControlStack.default_corrector(3, 'air-pivot')._config.prior is priors('air-pivot')[0]
+    assert ControlStack.default_corrector(3, 'air-pivot').config.prior is priors('air-pivot')[0]
