@@ -1,4 +1,4 @@
-"""Calibrate the simulator's free parameters against the paper's figures (ideal joints).
+"""Calibrate the simulator's free parameters against the paper's figures and tables.
 
     scripts/with-env python scripts/calibrate_sim.py [--quick] [--table3] [--table3-fit]
         [--table3-held]
