@@ -51,8 +51,11 @@ GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
 # A sample can be lost while DDS endpoints are still matching; the others answer duplicates
 # with their cached answer, so a resend never changes a result, but it does put duplicates in
 # the recording. Long enough that a slow answer is not taken for a lost one: on a loaded
-# machine a clean-clone CI run took 0.26 s to answer the first step (the limit was 0.25 s).
+# machine a clean-clone CI run took 0.26 s to answer the first step (the limit was 0.25 s),
+# and another over 1 s (the first callbacks of every node pay one-off costs), so the first
+# step waits longer.
 RESEND_AFTER_S = 1.0
+FIRST_RESEND_AFTER_S = 5.0
 
 
 class SimNode(Node):
@@ -266,7 +269,8 @@ class SimNode(Node):
     def _resend_if_stalled(self) -> None:
         if not self.running or self.finished or not self._sent:
             return
-        if time.monotonic() - self._sent_wall < RESEND_AFTER_S:
+        limit = FIRST_RESEND_AFTER_S if self.k == 0 else RESEND_AFTER_S
+        if time.monotonic() - self._sent_wall < limit:
             return
         self.get_logger().warn(f'step {self.k} unanswered: publishing it again',
                                throttle_duration_sec=2.0)
