@@ -7,6 +7,11 @@ the same loop is deterministic (tests/test_motion_graph.py); over the board ever
 so this is a measurement of the spread, not a test.
 
     scripts/with-env python bench/bench_board_closed_loop.py [--runs N] [--duration S]
+        [--fault-rate R]
+
+``--fault-rate`` makes the emulated link corrupt that fraction of the bytes (both ways); at
+0.01 the bridge loses about half the telemetry frames and the board about 3 % of the
+commands (their counters are in each run's /diagnostics).
 """
 
 import argparse
@@ -26,11 +31,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--duration', type=float, default=16.0, help='s of each run')
+    ap.add_argument('--fault-rate', type=float, default=0.0,
+                    help='fraction of the link bytes the emulator corrupts')
     a = ap.parse_args()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     with tempfile.TemporaryDirectory() as tmp:
         link = os.path.join(tmp, 'tty-fish')
-        emu = subprocess.Popen([TUNA, 'emulator', '--link', link], stdout=subprocess.DEVNULL,
+        emu = subprocess.Popen([TUNA, 'emulator', '--link', link,
+                                '--fault-rate', str(a.fault_rate)], stdout=subprocess.DEVNULL,
                                stderr=subprocess.STDOUT, env=env)
         try:
             end = time.monotonic() + 60

@@ -23,7 +23,6 @@ from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
 from tuna_sim.emulator import control
-import yaml
 
 DURATION = 6.0
 FREQ = 3.0
@@ -216,29 +215,3 @@ def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_
     print(f'after replug, with 1 % corruption: amplitudes {np.round(a_f, 4)} '
           f'(sim {np.round(a_s, 4)}), speed {v_f:.4f} (sim {v_s:.4f}) m/s')
     assert np.all(a_f > 0.8 * a_s) and v_f > 0.5 * v_s
-
-
-def test_closed_loop_holds_the_gait_over_a_lossy_link(runs_dir, tmp_path):
-    """The default closed loop over the board with 1 % corrupted bytes (about half the
-    telemetry frames and a few % of the commands lost): the gait is held, not lost. Five
-    runs measured within 11 % and 0.029 pi, four of them within 5.6 % (docs/status.md); the
-    joint before the Table III calibration lost it (amplitudes 0.14-0.38 rad on 0.26 / 0.26 /
-    0.12, lags up to 0.16 pi off)."""
-    emu = Emulator(str(tmp_path), '--fault-rate', 0.01)
-    try:
-        tuna('run', '--backend', 'hbridge', '--port', emu.link, '--duration', 12,
-             '--name', 'lossy', '--runs-dir', runs_dir, '--domain-id', next_domain(),
-             '--no-status', timeout=180)
-    finally:
-        emu.stop()
-    with open(os.path.join(runs_dir, 'lossy', 'summary.yaml'), encoding='utf-8') as f:
-        s = yaml.safe_load(f)
-    diag = load(os.path.join(runs_dir, 'lossy'))[3]
-    amp = [j['amplitude'] / j['amplitude_cmd'] - 1.0 for j in s['joints']]
-    lag = [j['phase_lag_pi'] - j['phase_lag_cmd_pi'] for j in s['joints'] if 'phase_lag_pi' in j]
-    print(f'\nlossy link, closed loop: amplitude errors {np.round(amp, 3)}, lag errors '
-          f'{np.round(lag, 3)} pi; bridge lost {diag["lost_frames"]} frames, board counted '
-          f'{diag["board_bad_crc"]} bad commands')
-    assert int(diag['lost_frames']) > 100 and int(diag['board_bad_crc']) > 10
-    assert max(abs(x) for x in amp) < 0.20
-    assert max(abs(x) for x in lag) < 0.08

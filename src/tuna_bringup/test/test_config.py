@@ -38,3 +38,18 @@ def test_parse_list():
     assert config.parse_list('0.1, 0.2,0.3', 'x') == [0.1, 0.2, 0.3]
     with pytest.raises(ValueError):
         config.parse_list('a,b', '--amplitudes')
+
+
+def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in():
+    # The start check counts matched readers against these, not only against the
+    # simulator's own graph view, which can lag a peer's (a sample lost to the recorder).
+    from tuna_bringup import launcher
+    cfg = config.load_config()
+    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
+    got = {k: v for k, v in sim.params.items() if k.startswith('start_subscribers_')}
+    # /clock: cpg, three controllers, recorder, launcher; joint states: controllers, recorder.
+    assert got == {'start_subscribers_clock': 6, 'start_subscribers_joint_states': 4,
+                   'start_subscribers_imu': 1, 'start_subscribers_odom': 2}
+    cfg['cpg']['heading_mode'] = 'heading'
+    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
+    assert sim.params['start_subscribers_imu'] == 2

@@ -61,7 +61,9 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'command_delay': float(s.get('command_delay', 0.002)),
             'bus_voltage': float(s['bus_voltage']), 'timing': s['timing'],
             'control_rate': float(s['control_rate']), 'dt': float(s['dt']),
-            'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False}))
+            'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False,
+            **{f'start_subscribers_{SIM_OUTPUTS[k]}': len(subs) for k, (_, subs)
+               in expected_graph(cfg).items() if k in SIM_OUTPUTS}}))
     else:
         nodes.append(NodeSpec('hbridge', 'tuna_joint_control', 'hbridge_bridge', {
             'n_joints': n, 'port': str(cfg['port']),
@@ -83,6 +85,12 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
                           dict(sim_time, output=mcap_path)))
     return nodes
+
+
+# The simulator's outputs, by their keys in expected_graph; the simulator starts only when
+# each has matched the subscribers the graph should have (start_subscribers_<name>).
+SIM_OUTPUTS = {'/clock': 'clock', 'joint_states': 'joint_states', 'imu': 'imu',
+               'odom': 'odom'}
 
 
 def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:

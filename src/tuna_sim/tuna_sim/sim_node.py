@@ -126,6 +126,14 @@ class SimNode(Node):
         self.js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
         self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
         self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
+        # The subscriptions each output must have matched before a start: this node's graph
+        # view can lag the peers' (a reader the graph does not list yet is not waited for).
+        self.min_subscribers = {
+            pub: declare(self, f'start_subscribers_{key}', 0,
+                         f'subscriptions {key} must have matched before sim/start succeeds '
+                         '(the launcher sets the graph it starts)', 0, 64, read_only=True)
+            for key, pub in (('clock', self.clock_pub), ('joint_states', self.js_pub),
+                             ('imu', self.imu_pub), ('odom', self.odom_pub))}
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
         self.input_subs = []
         for i in range(1, self.n + 1):
@@ -157,8 +165,9 @@ class SimNode(Node):
         sample published then is lost, so the run starts only when both views agree.
         """
         out = []
-        for pub in (self.clock_pub, self.js_pub, self.imu_pub, self.odom_pub):
-            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+        for pub, least in self.min_subscribers.items():
+            need = max(least, self.count_subscribers(pub.topic_name))
+            if pub.get_subscription_count() < need:
                 out.append(pub.topic_name)
         for sub in self.input_subs:
             if sub.get_publisher_count() < self.count_publishers(sub.topic_name):
