@@ -10,6 +10,7 @@ run: setup
 	@./tuna run
 
 test: setup
+	@bash scripts/setup-test-tools.sh
 	@scripts/with-env python -m pytest -c pytest.ini
 
 lint: setup
