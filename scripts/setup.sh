@@ -35,14 +35,24 @@ if [ ! -f "$VENV/.tuna-installed" ] || [ "$(cat "$VENV/.tuna-installed")" != "$r
   rm -f "$ROOT/install/.tuna-built"
 fi
 
-src_hash="$( (find src -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 \
+# Interface packages the wheels lack (vendor/README.md): built only where the environment
+# has none of that name, so a regular ROS installation's copy is never shadowed.
+vendor_paths=()
+for pkg in vendor/*/; do
+  name="$(basename "$pkg")"
+  if [ ! -f "$VENV/share/ament_index/resource_index/packages/$name" ]; then
+    vendor_paths+=("$pkg")
+  fi
+done
+
+src_hash="$( (find src vendor -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 \
   | sort -z | xargs -0 sha256sum; echo "$req_hash") | sha256sum | cut -d' ' -f1)"
 if [ ! -f install/.tuna-built ] || [ "$(cat install/.tuna-built)" != "$src_hash" ]; then
   say "building the workspace with colcon"
   export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
   export PATH="$VENV/bin:$PATH"
   # A build log that stays quiet unless something fails.
-  if ! "$VENV/bin/colcon" --log-base log build --base-paths src \
+  if ! "$VENV/bin/colcon" --log-base log build --base-paths src "${vendor_paths[@]}" \
       --event-handlers console_direct- console_cohesion- summary- \
       --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
       > log/colcon-build.txt 2>&1; then
