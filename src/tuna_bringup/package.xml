@@ -16,6 +16,7 @@
   <exec_depend>tuna_cpg</exec_depend>
   <exec_depend>tuna_joint_control</exec_depend>
   <exec_depend>tuna_sim</exec_depend>
+  <exec_depend>tuna_description</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

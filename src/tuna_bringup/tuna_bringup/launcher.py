@@ -69,6 +69,9 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'n_joints': n, 'port': str(cfg['port']),
             'telemetry_rate': int(round(float(s['control_rate']))),
             'max_voltage': min(float(s['bus_voltage']), 32.767)}))
+    nodes.append(NodeSpec('state_publisher', 'tuna_description', 'state_publisher', dict(
+        sim_time, n_joints=n, fin_joint=s.get('fin_joint', 'rigid'),
+        frame_prefix=frame_prefix(cfg['namespace']))))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']),
@@ -87,6 +90,14 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     return nodes
 
 
+def frame_prefix(namespace: str) -> str:
+    """TF frame prefix of a fish: none in the default namespace (frames as REP-105 names
+    them), '<ns>/' in any other, so fish side by side share one TF tree."""
+    from tuna_common.names import DEFAULT_NAMESPACE
+    ns = namespace.strip('/')
+    return '' if '/' + ns == DEFAULT_NAMESPACE else ns + '/'
+
+
 # The simulator's outputs, by their keys in expected_graph; the simulator starts only when
 # each has matched the subscribers the graph should have (start_subscribers_<name>).
 SIM_OUTPUTS = {'/clock': 'clock', 'joint_states': 'joint_states', 'imu': 'imu',
@@ -101,12 +112,19 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     hb = cfg['backend'] == 'hbridge'
     ideal = cfg['sim']['joints'] == 'ideal' and not hb
     src = {'hbridge'} if hb else {'sim'}   # the node that stands for the fish
+    sp = {'state_publisher'}
     g = {
-        'joint_states': (src, ctrls | rec),
+        'joint_states': (src, ctrls | rec | sp),
         'imu': (src, rec | ({'cpg'} if cfg['cpg']['heading_mode'] != 'off' else set())),
-        'odom': (src, rec | {'launcher'}),
-        'gait_command': ({'launcher'}, {'cpg'} | rec),
+        'odom': (src, rec | {'launcher'} | sp),
+        'gait_command': ({'launcher'}, {'cpg'} | rec | sp),
+        '/tf': (sp, rec),
+        '/tf_static': (sp, rec),
+        'robot_description': (sp, rec),
+        'markers': (sp, rec),
     }
+    if cfg['sim'].get('fin_joint', 'rigid') == 'passive' and not hb:
+        g['fin_state'] = ({'sim'}, rec | sp)
     if not hb:
         g['/clock'] = ({'sim'}, {'cpg'} | ctrls | rec | {'launcher'})
     for i in range(1, n + 1):

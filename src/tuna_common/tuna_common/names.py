@@ -11,12 +11,25 @@ GAIT_COMMAND = 'gait_command'
 JOINT_STATES = 'joint_states'
 IMU = 'imu'
 ODOM = 'odom'
+# Ground truth of the passive caudal-fin joint (simulator only; the real fish has no sensor).
+FIN_STATE = 'fin_state'
+ROBOT_DESCRIPTION = 'robot_description'
+MARKERS = 'markers'
+TF = '/tf'
+TF_STATIC = '/tf_static'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 
 FRAME_ODOM = 'odom'
+# Ground truth of the passive caudal-fin joint (simulator only; the real fish has no sensor).
+FIN_STATE = 'fin_state'
+ROBOT_DESCRIPTION = 'robot_description'
+MARKERS = 'markers'
+TF = '/tf'
+TF_STATIC = '/tf_static'
 FRAME_BASE = 'base_link'
 FRAME_IMU = 'imu_link'
+FIN_JOINT = 'caudal_fin_joint'
 
 DRIVE_MODES = ('cruise', 'burst')  # index = tuna_msgs/GaitCommand DRIVE_* value
 

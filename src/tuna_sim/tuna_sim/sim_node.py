@@ -15,7 +15,8 @@ advancing at `duration` (0: never).
 `fin_joint` passive puts the caudal fin on its spring-damper joint (`fin_stiffness`,
 `fin_damping`). The fin joint is not actuated and not sensed on the robot, so joint_states
 keeps the n actuated joints (the controllers and the run summary expect exactly those); the
-fin angle is reported in the sim diagnostics (`fin_angle_rad`).
+fin's ground-truth angle and rate go on `fin_state` (for TF) and in the sim diagnostics
+(`fin_angle_rad`).
 
 The diagnostics also give the run's speed (measurements, not control, so on the wall clock):
 `real_time_factor`, simulated time over wall time since the start (in lockstep bound by the
@@ -126,6 +127,8 @@ class SimNode(Node):
         self.js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
         self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
         self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
+        self.fin_pub = (self.create_publisher(JointState, names.FIN_STATE, qos.STREAM)
+                        if fin_joint == 'passive' else None)
         # The subscriptions each output must have matched before a start: this node's graph
         # view can lag the peers' (a reader the graph does not list yet is not waited for).
         self.min_subscribers = {
@@ -322,6 +325,14 @@ class SimNode(Node):
         self.odom_pub.publish(od)
         self._sent = [(self.clock_pub, c), (self.js_pub, js), (self.imu_pub, imu),
                       (self.odom_pub, od)]
+        if self.fin_pub is not None:
+            fin = JointState()
+            fin.header.stamp = c.clock
+            fin.name = [names.FIN_JOINT]
+            fin.position = [float(self.sim.fin_angle())]
+            fin.velocity = [float(self.sim.fin_velocity())]
+            self.fin_pub.publish(fin)
+            self._sent.append((self.fin_pub, fin))
         self._sent_wall = time.monotonic()
 
     def _publish_status(self) -> None:

@@ -1,0 +1,178 @@
+"""State publisher node: robot_description, /tf_static, /tf and markers of one fish.
+
+The thin ROS adapter of :mod:`tuna_description.state` (what robot_state_publisher does for a
+URDF, for this fish's tree, plus what the URDF cannot show):
+
+- ``robot_description`` (std_msgs/String, latched as robot_state_publisher offers it): the
+  URDF generated from the simulator's body table;
+- ``/tf_static``: base_link -> imu_link, and link<n> -> caudal_fin with a rigid fin;
+- ``/tf``: odom -> base_link from ``odom`` (pose of the head's centre of mass), and
+  link<i-1> -> link<i> from ``joint_states``, each at the stamp of the message it comes from;
+  with the passive fin, link<n> -> caudal_fin from ``fin_state``;
+- ``markers`` (visualization_msgs/MarkerArray): the head's trail in odom and a caption with
+  speed and commanded gait, every ``marker_period`` of ROS time.
+
+Every frame is ``frame_prefix`` + its name, so two fish share one TF tree. Without odometry
+(the hbridge backend with a real board) there is no odom -> base_link: base_link is the root.
+"""
+
+import math
+from typing import List, Optional
+
+from geometry_msgs.msg import Point, TransformStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+from tuna_common import names, qos
+from tuna_common.node_main import run
+from tuna_common.params import declare
+from tuna_msgs.msg import GaitCommand
+from tuna_sim.params import BodyParams, FIN_JOINTS
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .geometry import fish_geometry, FRAME_BASE
+from .state import (fin_transform, gait_text, moving_transforms, quaternion_yaw,
+                    static_transforms, Trail, Transform, yaw_quaternion)
+from .urdf import urdf_xml
+
+TRAIL_COLOUR = (0.10, 0.65, 0.90, 0.9)
+TEXT_COLOUR = (1.0, 1.0, 1.0, 1.0)
+
+
+def check_prefix(value: str) -> Optional[str]:
+    """Why ``value`` is not a frame prefix ('' or 'name/' without a leading '/'), or None."""
+    if value == '':
+        return None
+    if value.startswith('/') or not value.endswith('/') or ' ' in value:
+        return "must be '' or end with '/' and not start with '/', e.g. 'fish2/'"
+    return None
+
+
+class StatePublisher(Node):
+
+    def __init__(self) -> None:
+        super().__init__('state_publisher')
+        body = BodyParams()
+        n = declare(self, 'n_joints', body.n_joints, 'number of actuated joints', 1, 12,
+                    read_only=True)
+        fin_joint = declare(self, 'fin_joint', body.fin_joint,
+                            'caudal fin: rigid on the last link, or on a passive joint',
+                            choices=FIN_JOINTS, read_only=True)
+        self.prefix = declare(self, 'frame_prefix', '',
+                              "prefix of every frame name ('' or e.g. 'fish2/')",
+                              read_only=True)
+        why = check_prefix(self.prefix)
+        if why:
+            raise ValueError(f'frame_prefix {self.prefix!r}: {why}')
+        self.markers_on = declare(self, 'publish_markers', True,
+                                  'publish the trail and caption markers', read_only=True)
+        window = declare(self, 'trail_window', 20.0, 'length of the head trail in time',
+                         0.5, 3600.0, unit='s', read_only=True)
+        spacing = declare(self, 'trail_spacing', 0.05, 'time between trail points',
+                          0.01, 10.0, unit='s', read_only=True)
+        self.marker_period = declare(self, 'marker_period', 0.2,
+                                     'ROS time between marker updates', 0.02, 10.0, unit='s',
+                                     read_only=True)
+        self.geom = fish_geometry(BodyParams(n_joints=n, fin_joint=fin_joint))
+        self.trail = Trail(window, spacing)
+        self.speed: Optional[float] = None
+        self.gait = None
+        self._last_marker: Optional[float] = None
+
+        self.desc_pub = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.TF_STATIC)
+        self.static_pub = self.create_publisher(TFMessage, names.TF_STATIC, qos.TF_STATIC)
+        self.tf_pub = self.create_publisher(TFMessage, names.TF, qos.TF)
+        self.marker_pub = (self.create_publisher(MarkerArray, names.MARKERS, qos.STATUS)
+                           if self.markers_on else None)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos.STREAM)
+        self.create_subscription(Odometry, names.ODOM, self._on_odom, qos.STREAM)
+        self.create_subscription(GaitCommand, names.GAIT_COMMAND, self._on_gait, qos.LATCHED)
+        if self.geom.passive_fin:
+            self.create_subscription(JointState, names.FIN_STATE, self._on_fin, qos.STREAM)
+
+        self.desc_pub.publish(String(data=urdf_xml(self.geom, self.prefix)))
+        stamp = self.get_clock().now().to_msg()
+        self.static_pub.publish(self._message(stamp, static_transforms(self.geom)))
+
+    def _message(self, stamp, transforms: List[Transform]) -> TFMessage:
+        out = TFMessage()
+        for parent, child, x, y, yaw in transforms:
+            t = TransformStamped()
+            t.header.stamp = stamp
+            t.header.frame_id = self.prefix + parent
+            t.child_frame_id = self.prefix + child
+            t.transform.translation.x, t.transform.translation.y = x, y
+            q = yaw_quaternion(yaw)
+            (t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
+             t.transform.rotation.w) = q
+            out.transforms.append(t)
+        return out
+
+    def _on_joints(self, m: JointState) -> None:
+        try:
+            tfs = moving_transforms(self.geom, list(m.name), list(m.position))
+        except ValueError as exc:
+            self.get_logger().warn(f'joint state skipped: {exc}', throttle_duration_sec=5.0)
+            return
+        self.tf_pub.publish(self._message(m.header.stamp, tfs))
+        self._maybe_markers(m.header.stamp)
+
+    def _on_fin(self, m: JointState) -> None:
+        if not m.position or not math.isfinite(m.position[0]):
+            return
+        self.tf_pub.publish(self._message(m.header.stamp,
+                                          [fin_transform(self.geom, float(m.position[0]))]))
+
+    def _on_odom(self, m: Odometry) -> None:
+        p, o = m.pose.pose.position, m.pose.pose.orientation
+        yaw = quaternion_yaw(o.x, o.y, o.z, o.w)
+        if not all(math.isfinite(v) for v in (p.x, p.y, yaw)):
+            return
+        self.tf_pub.publish(self._message(
+            m.header.stamp, [(names.FRAME_ODOM, FRAME_BASE, p.x, p.y, yaw)]))
+        self.speed = float(m.twist.twist.linear.x)
+        self.trail.add(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, p.x, p.y)
+
+    def _on_gait(self, m: GaitCommand) -> None:
+        self.gait = {'frequency': float(m.frequency), 'phase_lag': float(m.phase_lag),
+                     'amplitudes': [float(a) for a in m.amplitude],
+                     'drive_mode': names.drive_mode_name(m.drive_mode)
+                     if m.drive_mode < len(names.DRIVE_MODES) else '?'}
+
+    def _maybe_markers(self, stamp) -> None:
+        if self.marker_pub is None:
+            return
+        t = stamp.sec + stamp.nanosec * 1e-9
+        if self._last_marker is not None and 0.0 <= t - self._last_marker < self.marker_period:
+            return
+        self._last_marker = t
+        arr = MarkerArray()
+        if self.trail.points:
+            trail = Marker(ns='trail', id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
+            trail.header.stamp = stamp
+            trail.header.frame_id = self.prefix + names.FRAME_ODOM
+            trail.pose.orientation.w = 1.0
+            trail.scale.x = 0.004
+            (trail.color.r, trail.color.g, trail.color.b, trail.color.a) = TRAIL_COLOUR
+            trail.points = [Point(x=p.x, y=p.y, z=0.0) for p in self.trail.points]
+            arr.markers.append(trail)
+        text = Marker(ns='caption', id=0, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+        text.header.stamp = stamp
+        text.header.frame_id = self.prefix + FRAME_BASE
+        text.pose.position.z = 0.09
+        text.pose.orientation.w = 1.0
+        text.scale.z = 0.025
+        (text.color.r, text.color.g, text.color.b, text.color.a) = TEXT_COLOUR
+        text.text = gait_text(self.speed, self.gait)
+        arr.markers.append(text)
+        self.marker_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    return run(StatePublisher, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
