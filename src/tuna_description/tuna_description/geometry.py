@@ -197,11 +197,12 @@ def top_outline(geom: FishGeometry, name: str) -> np.ndarray:
     return np.concatenate([np.stack([x, hw], axis=1), np.stack([x[::-1], -hw[::-1]], axis=1)])
 
 
-def fin_planform(geom: FishGeometry, points: int = 16) -> np.ndarray:
+def fin_planform(geom: FishGeometry, points: int = 17) -> np.ndarray:
     """Closed crescent (k, 2) of the caudal fin in its x-z plane (x, z), in m.
 
     Leading edge a half ellipse from the hinge to the tips at x = -chord, z = +-span/2; the
     trailing edge curves forward to x = -0.4 chord at the centre line (a lunate fin).
+    ``points`` (odd, so that the leading edge reaches the hinge) per edge.
     """
     lk = geom.link(FRAME_FIN)
     c, half = lk.length, 0.5 * lk.height
