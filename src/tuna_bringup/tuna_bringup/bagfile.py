@@ -3,31 +3,60 @@
 ROS-free: this module knows MCAP and the rosbag2 conventions, not rclpy. A run folder
 ``runs/<name>/`` holds ``<name>.mcap`` and a rosbag2 ``metadata.yaml``, so it is a rosbag2 bag.
 
-Writing: profile ``ros2``, one ``ros2msg`` schema per type (full definition text), message
-encoding ``cdr``, channel metadata ``offered_qos_profiles`` (rosbag2 YAML), zstd chunks.
-``log_time`` is the receive time and ``publish_time`` the message's own stamp (ns). The writer
-closes the current chunk and flushes the file at least every ``flush_period_ns`` of wall time, so
-a killed recorder loses at most that much.
+Writing follows rosbag2 Jazzy (rosbag2_storage_mcap/src/mcap_storage.cpp and
+rosbag2_storage/include/rosbag2_storage/yaml.hpp): profile ``ros2``, one ``ros2msg`` schema per
+type (full definition text), message encoding ``cdr``, channel metadata ``offered_qos_profiles``
+(a YAML *string* of the QoS list) and ``topic_type_hash``, zstd chunks; on close a Metadata
+record ``rosbag2`` whose ``serialized_metadata`` is the bag's metadata, and ``metadata.yaml``
+(version 9: ``offered_qos_profiles`` a YAML *list*). ``log_time`` is the receive time and
+``publish_time`` the send time, both on the recorder's ROS clock (see ``publish_time_for``).
+The writer closes the current chunk and flushes the file at least every ``flush_period_ns`` of
+wall time, so a killed recorder loses at most that much.
 
 Reading: a sequential reader that survives a file whose end is missing (recorder killed): it
-yields every message of the complete chunks and reports that the file was not closed.
+yields every message of the complete chunks and reports that the file was not closed. QoS is
+read from both forms rosbag2 has used (YAML string or list; integer or string policies).
 """
 
 from dataclasses import dataclass, field
+from importlib import metadata as _pkg_metadata
 import os
 import struct
 import time
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Schema
+from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 import yaml
 
 PROFILE = 'ros2'
-LIBRARY = 'tuna_bringup recorder'
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+METADATA_VERSION = 9
+ROS_DISTRO = 'jazzy'
+# rosbag2_storage_mcap writes one Metadata record under this name and key (update_metadata()).
+BAG_METADATA_RECORD = 'rosbag2'
+BAG_METADATA_KEY = 'serialized_metadata'
+INFINITE_NS = 2 ** 63 - 1          # RMW_DURATION_INFINITE, {sec: 9223372036, nsec: 854775807}
+# rosbag2 starts a bag's starting_time at nanoseconds::max() and keeps it for an empty bag.
+NO_MESSAGES_START_NS = 2 ** 63 - 1
+# A stamp further than this from the receive time is not on the recorder's clock (a wall-time
+# stamp in a simulated-time run, or the reverse): publish_time falls back to the receive time.
+STAMP_WINDOW_NS = 10_000_000_000
+
+
+def _library() -> str:
+    """The MCAP header's library: writer name and version, then the MCAP library (as libmcap's
+    "libmcap X.Y.Z" and rosbags' "rosbags-X.Y.Z" do)."""
+    try:
+        own = 'tuna_bringup-' + _pkg_metadata.version('tuna_bringup')
+    except _pkg_metadata.PackageNotFoundError:
+        own = 'tuna_bringup'
+    return f'{own} ({LIBRARY_IDENTIFIER})'
+
+
+LIBRARY = _library()
 
 
 class RecordingError(Exception):
@@ -47,46 +76,137 @@ def stamp_from_cdr(data: bytes) -> Optional[int]:
     return sec * 1_000_000_000 + nsec
 
 
+def _rmw_time(ns: int) -> dict:
+    # rmw_time_t as rosbag2's convert<rmw_time_t> writes it (rosbag2_storage/src/qos.cpp).
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+# rmw's integer policies (rmw/types.h), as metadata before version 9 stored them.
+_POLICY_INTS = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                   5: 'best_available'},
+}
+# Durations that Foxy-era rmw implementations wrote for "infinite" (rosbag2_storage qos.cpp).
+_FOXY_INFINITE = {(0x7FFFFFFFFFFFFFFF // 1_000_000_000, 0x7FFFFFFFFFFFFFFF % 1_000_000_000),
+                  (0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
+
+
 @dataclass
 class QosDescription:
-    """The QoS a publisher offered, as rosbag2 stores it."""
+    """The QoS a publisher offered, as rosbag2 stores it (policies as rmw's strings)."""
 
-    history: str = 'keep_last'        # keep_last | keep_all
+    history: str = 'keep_last'        # system_default | keep_last | keep_all | unknown
     depth: int = 10
-    reliability: str = 'reliable'     # reliable | best_effort
-    durability: str = 'volatile'      # volatile | transient_local
+    reliability: str = 'reliable'     # reliable | best_effort | system_default | ...
+    durability: str = 'volatile'      # volatile | transient_local | system_default | ...
     liveliness: str = 'automatic'
+    deadline_ns: int = INFINITE_NS
+    lifespan_ns: int = INFINITE_NS
+    liveliness_lease_duration_ns: int = INFINITE_NS
+    avoid_ros_namespace_conventions: bool = False
 
     def as_dict(self) -> dict:
-        infinite = {'sec': 9223372036, 'nsec': 854775807}
+        """The version-9 mapping, keys in rosbag2's order (convert<rclcpp::QoS>::encode)."""
         return {
             'history': self.history, 'depth': self.depth, 'reliability': self.reliability,
-            'durability': self.durability, 'deadline': dict(infinite),
-            'lifespan': dict(infinite), 'liveliness': self.liveliness,
-            'liveliness_lease_duration': dict(infinite),
-            'avoid_ros_namespace_conventions': False,
+            'durability': self.durability, 'deadline': _rmw_time(self.deadline_ns),
+            'lifespan': _rmw_time(self.lifespan_ns), 'liveliness': self.liveliness,
+            'liveliness_lease_duration': _rmw_time(self.liveliness_lease_duration_ns),
+            'avoid_ros_namespace_conventions': self.avoid_ros_namespace_conventions,
         }
 
 
+class _RosbagYamlDumper(yaml.SafeDumper):
+    """PyYAML laid out as yaml-cpp emits rosbag2's files: sequences indented under their key,
+    empty strings as "", null as ~."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        return super().increase_indent(flow, False)
+
+
+def _represent_str(dumper: yaml.SafeDumper, data: str) -> yaml.Node:
+    if data == '':
+        return dumper.represent_scalar('tag:yaml.org,2002:str', '', style='"')
+    return dumper.represent_str(data)
+
+
+_RosbagYamlDumper.add_representer(str, _represent_str)
+_RosbagYamlDumper.add_representer(
+    type(None), lambda d, _: d.represent_scalar('tag:yaml.org,2002:null', '~'))
+
+
+def rosbag_yaml(data: Any) -> str:
+    """YAML text as rosbag2 writes it (yaml-cpp's YAML::Dump: no trailing newline)."""
+    # yaml-cpp never folds long lines; PyYAML does past 80 columns unless told otherwise.
+    return yaml.dump(data, Dumper=_RosbagYamlDumper, sort_keys=False, width=1 << 30,
+                     default_flow_style=False, allow_unicode=True).rstrip('\n')
+
+
 def qos_yaml(profiles: Sequence[QosDescription]) -> str:
-    return yaml.safe_dump([p.as_dict() for p in profiles], sort_keys=False)
+    """The MCAP channel's ``offered_qos_profiles``: rosbag2 stores the list there as a YAML
+    string (create_topic() calls serialize_rclcpp_qos_vector(), version 9)."""
+    return rosbag_yaml([p.as_dict() for p in profiles])
 
 
-def parse_qos_yaml(text: str) -> List[QosDescription]:
-    """Inverse of qos_yaml; tolerant of rosbag2's older integer enums."""
+def _duration_ns(value: Any) -> int:
+    if not isinstance(value, dict):
+        return INFINITE_NS
+    sec, nsec = int(value.get('sec', 0)), int(value.get('nsec', 0))
+    if (sec, nsec) in _FOXY_INFINITE:
+        return INFINITE_NS
+    return min(sec * 1_000_000_000 + nsec, INFINITE_NS)
+
+
+def _policy(item: dict, key: str) -> str:
+    default = getattr(QosDescription, key)
+    v = item.get(key, default)
+    if isinstance(v, bool):
+        return default
+    if isinstance(v, int):
+        return _POLICY_INTS[key].get(v, 'unknown')
+    return str(v).lower()
+
+
+def parse_qos_yaml(text: Union[str, Sequence[dict], None]) -> List[QosDescription]:
+    """Offered QoS profiles from any form rosbag2 has written: a YAML string (MCAP channel
+    metadata, metadata.yaml before version 9) or a list (metadata.yaml version 9), with
+    integer (before version 9) or string policies."""
     if not text:
         return []
-    ints = {'history': {1: 'keep_last', 2: 'keep_all'},
-            'reliability': {1: 'reliable', 2: 'best_effort'},
-            'durability': {1: 'transient_local', 2: 'volatile'}}
+    items = yaml.safe_load(text) if isinstance(text, str) else text
     out = []
-    for item in yaml.safe_load(text) or []:
-        vals = {}
-        for key in ('history', 'reliability', 'durability'):
-            v = item.get(key, getattr(QosDescription, key))
-            vals[key] = ints[key].get(v, 'keep_last') if isinstance(v, int) else str(v)
-        out.append(QosDescription(depth=int(item.get('depth', 10)), **vals))
+    for item in items or []:
+        if not isinstance(item, dict):
+            continue
+        out.append(QosDescription(
+            history=_policy(item, 'history'), depth=int(item.get('depth', 10) or 0),
+            reliability=_policy(item, 'reliability'), durability=_policy(item, 'durability'),
+            liveliness=_policy(item, 'liveliness'),
+            deadline_ns=_duration_ns(item.get('deadline')),
+            lifespan_ns=_duration_ns(item.get('lifespan')),
+            liveliness_lease_duration_ns=_duration_ns(item.get('liveliness_lease_duration')),
+            avoid_ros_namespace_conventions=bool(
+                item.get('avoid_ros_namespace_conventions', False))))
     return out
+
+
+def publish_time_for(stamp_ns: Optional[int], log_time_ns: int) -> int:
+    """The MCAP publish_time of a message received at ``log_time_ns`` (recorder's ROS clock).
+
+    The message's own stamp (Header.stamp, or a leading builtin_interfaces/Time as /clock has)
+    when it is set and on the recorder's clock, i.e. within STAMP_WINDOW_NS of the receive time;
+    otherwise the receive time, as MCAP asks when the publish time is unknown. rosbag2 writes
+    the DDS source timestamp instead, which is wall time even when use_sim_time is set; this
+    keeps one time base per file.
+    """
+    if not stamp_ns or abs(stamp_ns - log_time_ns) > STAMP_WINDOW_NS:
+        return log_time_ns
+    return stamp_ns
 
 
 @dataclass
@@ -98,13 +218,15 @@ class TopicStats:
     last_ns: Optional[int] = None
     qos: str = ''
     type_hash: str = ''
+    profiles: List[QosDescription] = field(default_factory=list)
 
 
 class RecordingWriter:
     """Writes one MCAP file (and the bag's metadata.yaml) for a run.
 
     ``add_topic`` registers a topic with its full definition and offered QoS; ``write`` adds one
-    serialized message. Call ``finish`` to write the summary and metadata.yaml.
+    serialized message. Call ``finish`` to write the rosbag2 metadata record, the summary and
+    metadata.yaml.
     """
 
     def __init__(self, path: str, chunk_size: int = 256 * 1024,
@@ -119,6 +241,8 @@ class RecordingWriter:
         self._channels: Dict[str, int] = {}
         self._seq: Dict[str, int] = {}
         self.stats: Dict[str, TopicStats] = {}
+        self.start_ns: Optional[int] = None   # smallest and largest log time written
+        self.end_ns: Optional[int] = None
         self._flush_period_ns = flush_period_ns
         self._last_flush = time.monotonic_ns()
         self._dirty = False
@@ -134,15 +258,14 @@ class RecordingWriter:
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name, encoding='ros2msg', data=definition.encode())
-        meta = {'offered_qos_profiles': qos_yaml(qos)}
-        if type_hash:
-            meta['topic_type_hash'] = type_hash
+        # Both keys always, as MCAPStorage::create_topic() writes them (the hash may be '').
+        meta = {'offered_qos_profiles': qos_yaml(qos), 'topic_type_hash': type_hash}
         self._channels[topic] = self._writer.register_channel(
             topic=topic, message_encoding='cdr', schema_id=self._schemas[type_name],
             metadata=meta)
         self._seq[topic] = 0
         self.stats[topic] = TopicStats(topic, type_name, qos=meta['offered_qos_profiles'],
-                                       type_hash=type_hash)
+                                       type_hash=type_hash, profiles=list(qos))
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: Optional[int] = None) -> None:
@@ -155,6 +278,10 @@ class RecordingWriter:
         if st.first_ns is None:
             st.first_ns = log_time_ns
         st.last_ns = log_time_ns
+        if self.start_ns is None or log_time_ns < self.start_ns:
+            self.start_ns = log_time_ns
+        if self.end_ns is None or log_time_ns > self.end_ns:
+            self.end_ns = log_time_ns
         self._dirty = True
         self.maybe_flush()
 
@@ -166,45 +293,182 @@ class RecordingWriter:
             self._last_flush = now
             self._dirty = False
 
+    def bag_metadata(self) -> dict:
+        return bag_metadata([os.path.basename(self.path)], list(self.stats.values()),
+                            self.start_ns, self.end_ns)
+
     def finish(self) -> None:
         if self.closed:
             return
+        meta = self.bag_metadata()
+        # rosbag2's SequentialWriter::close() hands the final metadata to the storage, which
+        # writes it as this record (MCAPStorage::update_metadata()), then writes metadata.yaml.
+        self._writer.flush()
+        self._writer.add_metadata(BAG_METADATA_RECORD, {BAG_METADATA_KEY: rosbag_yaml(meta)})
         self._writer.finish()
         self._file.close()
         self.closed = True
-        write_metadata_yaml(os.path.dirname(self.path) or '.', [os.path.basename(self.path)],
-                            list(self.stats.values()))
+        write_metadata_yaml(os.path.dirname(self.path) or '.', meta)
 
 
-def write_metadata_yaml(folder: str, files: List[str], stats: List[TopicStats]) -> None:
-    """rosbag2 (version 9) metadata.yaml so the run folder is a bag for rosbag2 and rosbags."""
-    starts = [s.first_ns for s in stats if s.first_ns is not None]
-    ends = [s.last_ns for s in stats if s.last_ns is not None]
-    start = min(starts) if starts else 0
-    duration = (max(ends) - start) if ends else 0
+def bag_metadata(files: List[str], stats: List[TopicStats], start_ns: Optional[int],
+                 end_ns: Optional[int]) -> dict:
+    """rosbag2's BagMetadata (version 9) of a single-file MCAP bag.
+
+    Keys, order and types as convert<rosbag2_storage::BagMetadata>::encode() in rosbag2 Jazzy's
+    rosbag2_storage/include/rosbag2_storage/yaml.hpp writes them; its decoder (same file) needs
+    every key, and from version 9 on ``offered_qos_profiles`` a sequence (decode_for_version
+    <std::vector<rclcpp::QoS>>, whose decode returns false for a string: rosbag2_storage/src/
+    rosbag2_storage/qos.cpp). Times are the receive times (log_time) of the messages.
+    """
+    start = NO_MESSAGES_START_NS if start_ns is None else start_ns
+    duration = 0 if start_ns is None or end_ns is None else end_ns - start_ns
     total = sum(s.count for s in stats)
-    info = {
-        'version': 9,
+    return {
+        'version': METADATA_VERSION,
         'storage_identifier': 'mcap',
         'duration': {'nanoseconds': duration},
         'starting_time': {'nanoseconds_since_epoch': start},
         'message_count': total,
         'topics_with_message_count': [
             {'topic_metadata': {'name': s.topic, 'type': s.type, 'serialization_format': 'cdr',
-                                'offered_qos_profiles': s.qos,
+                                'offered_qos_profiles': [p.as_dict() for p in s.profiles],
                                 'type_description_hash': s.type_hash},
              'message_count': s.count} for s in stats],
-        'compression_format': '',
+        'compression_format': '',   # chunk compression is the storage's, not rosbag2's
         'compression_mode': '',
-        'relative_file_paths': files,
+        'relative_file_paths': list(files),
         'files': [{'path': f, 'starting_time': {'nanoseconds_since_epoch': start},
                    'duration': {'nanoseconds': duration}, 'message_count': total}
                   for f in files],
-        'custom_data': {},
-        'ros_distro': 'jazzy',
+        'custom_data': None,        # yaml-cpp writes an empty map as ~
+        'ros_distro': ROS_DISTRO,
     }
+
+
+def write_metadata_yaml(folder: str, metadata: dict) -> None:
+    """metadata.yaml so the run folder is a bag for rosbag2 and rosbags."""
+    text = rosbag_yaml({'rosbag2_bagfile_information': metadata}) + '\n'
     with open(os.path.join(folder, 'metadata.yaml'), 'w', encoding='utf-8') as f:
-        yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
+        f.write(text)
+
+
+_RMW_POLICY_NAMES = {
+    key: set(names.values()) for key, names in _POLICY_INTS.items()}
+
+
+def _is_scalar(v: Any) -> bool:
+    # yaml-cpp's as<std::string>() takes any scalar, not a null, sequence or map.
+    return v is not None and not isinstance(v, (dict, list))
+
+
+def _is_uint(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _qos_problems(where: str, item: Any) -> List[str]:
+    if not isinstance(item, dict):
+        return [f'{where}: not a mapping']
+    out = []
+    as_ints = isinstance(item.get('history'), int)  # convert<rclcpp::QoS>::decode auto-detects
+    for key in ('history', 'reliability', 'durability', 'liveliness'):
+        v = item.get(key)
+        if as_ints:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        else:
+            ok = isinstance(v, str) and v in _RMW_POLICY_NAMES[key]
+        if not ok:
+            out.append(f'{where}.{key}: {v!r} is not an rmw {key} policy')
+    if not isinstance(item.get('depth'), int) or isinstance(item.get('depth'), bool):
+        out.append(f'{where}.depth: not an integer')
+    for key in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+        v = item.get(key)
+        if not (isinstance(v, dict) and _is_uint(v.get('sec')) and _is_uint(v.get('nsec'))):
+            out.append(f'{where}.{key}: not {{sec, nsec}}')
+    if not isinstance(item.get('avoid_ros_namespace_conventions'), bool):
+        out.append(f'{where}.avoid_ros_namespace_conventions: not a bool')
+    return out
+
+
+def rosbag2_decode_problems(meta: Any) -> List[str]:
+    """Why rosbag2 Jazzy could not decode this BagMetadata mapping (empty: it can).
+
+    The rules of convert<rosbag2_storage::BagMetadata>::decode() and the converters it calls
+    (rosbag2_storage/include/rosbag2_storage/yaml.hpp, rosbag2_storage/src/rosbag2_storage/
+    qos.cpp, branch jazzy): a missing key or a value of the wrong kind throws, which
+    ``ros2 bag info`` reports as "Exception on parsing info file".
+    """
+    if not isinstance(meta, dict):
+        return ['not a mapping']
+    out: List[str] = []
+    version = meta.get('version')
+    if not isinstance(version, int) or isinstance(version, bool):
+        return ['version: not an integer']
+
+    def need(where: str, ok: bool) -> None:
+        if not ok:
+            out.append(where)
+
+    need('storage_identifier: not a string', _is_scalar(meta.get('storage_identifier')))
+    dur, start = meta.get('duration'), meta.get('starting_time')
+    need('duration: not {nanoseconds}', isinstance(dur, dict) and _is_uint(dur.get('nanoseconds')))
+    need('starting_time: not {nanoseconds_since_epoch}',
+         isinstance(start, dict) and _is_uint(start.get('nanoseconds_since_epoch')))
+    need('message_count: not an unsigned integer', _is_uint(meta.get('message_count')))
+    topics = meta.get('topics_with_message_count')
+    if not isinstance(topics, list):
+        out.append('topics_with_message_count: not a sequence')
+        topics = []
+    for i, t in enumerate(topics):
+        where = f'topics_with_message_count[{i}]'
+        tm = t.get('topic_metadata') if isinstance(t, dict) else None
+        if not isinstance(tm, dict):
+            out.append(f'{where}.topic_metadata: not a mapping')
+            continue
+        need(f'{where}.message_count: not an unsigned integer', _is_uint(t.get('message_count')))
+        for key in ('name', 'type', 'serialization_format'):
+            need(f'{where}.{key}: not a string', _is_scalar(tm.get(key)))
+        qos = tm.get('offered_qos_profiles')
+        if version >= 9:
+            # decode_for_version<std::vector<rclcpp::QoS>>: convert<std::vector<rclcpp::QoS>>
+            # returns false unless node.IsSequence() (qos.cpp).
+            if not isinstance(qos, list):
+                out.append(f'{where}.offered_qos_profiles: not a sequence (version 9 needs one)')
+            else:
+                for j, q in enumerate(qos):
+                    out += _qos_problems(f'{where}.offered_qos_profiles[{j}]', q)
+        elif version >= 4:
+            need(f'{where}.offered_qos_profiles: not a string', isinstance(qos, str))
+        if version >= 7:
+            need(f'{where}.type_description_hash: not a string',
+                 _is_scalar(tm.get('type_description_hash')))
+    paths = meta.get('relative_file_paths')
+    need('relative_file_paths: not a sequence of strings',
+         isinstance(paths, list) and all(_is_scalar(p) for p in paths))
+    if version >= 3:
+        for key in ('compression_format', 'compression_mode'):
+            need(f'{key}: not a string', _is_scalar(meta.get(key)))
+    if version >= 5:
+        files = meta.get('files')
+        if not isinstance(files, list):
+            out.append('files: not a sequence')
+            files = []
+        for i, f in enumerate(files):
+            ok = (isinstance(f, dict) and _is_scalar(f.get('path'))
+                  and isinstance(f.get('starting_time'), dict)
+                  and _is_uint(f['starting_time'].get('nanoseconds_since_epoch'))
+                  and isinstance(f.get('duration'), dict)
+                  and _is_uint(f['duration'].get('nanoseconds'))
+                  and _is_uint(f.get('message_count')))
+            need(f'files[{i}]: not {{path, starting_time, duration, message_count}}', ok)
+    if version >= 6:
+        # yaml-cpp iterates a null node as an empty map, so ~ is fine.
+        cd = meta.get('custom_data', 'missing')
+        need('custom_data: not a mapping of strings',
+             cd is None or (isinstance(cd, dict) and all(map(_is_scalar, cd.values()))))
+    if version >= 8:
+        need('ros_distro: not a string', _is_scalar(meta.get('ros_distro')))
+    return out
 
 
 @dataclass
@@ -227,6 +491,7 @@ class RecordingInfo:
     topics: Dict[str, TopicStats] = field(default_factory=dict)
     schemas: Dict[str, str] = field(default_factory=dict)  # type -> definition text
     qos: Dict[str, str] = field(default_factory=dict)      # topic -> offered_qos_profiles
+    metadata: Dict[str, Dict[str, str]] = field(default_factory=dict)  # Metadata records
 
     @property
     def message_count(self) -> int:
@@ -313,6 +578,8 @@ class RecordingReader:
                             continue
                         yield RecordedMessage(ch.topic, st.type, rec.data, rec.log_time,
                                               rec.publish_time, rec.sequence)
+                    elif isinstance(rec, Metadata):
+                        info.metadata[rec.name] = dict(rec.metadata)
                     elif isinstance(rec, Footer):
                         info.closed = True
                     elif hasattr(rec, 'profile'):
