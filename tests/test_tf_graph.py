@@ -49,6 +49,8 @@ def check_tf(msgs, prefix: str, fin: str) -> None:
             tf[(stamp(t), t.child_frame_id)] = t
     states = [m for _, m in msgs[f'{ns}/joint_states']]
     assert len(states) > 150
+    imu = msgs[f'{ns}/imu'][0][1]
+    assert imu.header.frame_id == p + 'imu_link'
     for js in states:
         local = joint_transforms(geom, list(js.position))
         for i in (1, 2, 3):
@@ -60,6 +62,7 @@ def check_tf(msgs, prefix: str, fin: str) -> None:
     odoms = [m for _, m in msgs[f'{ns}/odom']]
     assert len(odoms) == len(states)
     for od in odoms:
+        assert (od.header.frame_id, od.child_frame_id) == (p + 'odom', p + 'base_link')
         t = tf[(stamp(od), p + 'base_link')]
         assert t.header.frame_id == p + 'odom'
         assert t.transform.translation.x == od.pose.pose.position.x

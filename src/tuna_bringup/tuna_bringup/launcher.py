@@ -18,6 +18,8 @@ from typing import Dict, List, Optional, Tuple
 
 import yaml
 
+from tuna_common import names
+
 from . import config as config_mod
 
 WAIT_GRAPH_S = 60.0     # wall time allowed for the graph to come up
@@ -53,6 +55,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     gait = {'frequency': float(g['frequency']), 'phase_lag': float(g['phase_lag_pi']) * math.pi,
             'amplitudes': [float(a) for a in g['amplitudes']],
             'offsets': [float(o) for o in g['offsets']], 'drive_mode': g['drive_mode']}
+    prefix = names.frame_prefix(cfg['namespace'])
     nodes = []
     if cfg['backend'] == 'sim':
         nodes.append(NodeSpec('sim', 'tuna_sim', 'sim', {
@@ -62,16 +65,17 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'bus_voltage': float(s['bus_voltage']), 'timing': s['timing'],
             'control_rate': float(s['control_rate']), 'dt': float(s['dt']),
             'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False,
+            'frame_prefix': prefix,
             **{f'start_subscribers_{SIM_OUTPUTS[k]}': len(subs) for k, (_, subs)
                in expected_graph(cfg).items() if k in SIM_OUTPUTS}}))
     else:
         nodes.append(NodeSpec('hbridge', 'tuna_joint_control', 'hbridge_bridge', {
-            'n_joints': n, 'port': str(cfg['port']),
+            'n_joints': n, 'port': str(cfg['port']), 'frame_prefix': prefix,
             'telemetry_rate': int(round(float(s['control_rate']))),
             'max_voltage': min(float(s['bus_voltage']), 32.767)}))
     nodes.append(NodeSpec('state_publisher', 'tuna_description', 'state_publisher', dict(
         sim_time, n_joints=n, fin_joint=s.get('fin_joint', 'rigid'),
-        frame_prefix=frame_prefix(cfg['namespace']))))
+        frame_prefix=prefix)))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']),
@@ -88,14 +92,6 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
                           dict(sim_time, output=mcap_path)))
     return nodes
-
-
-def frame_prefix(namespace: str) -> str:
-    """TF frame prefix of a fish: none in the default namespace (frames as REP-105 names
-    them), '<ns>/' in any other, so fish side by side share one TF tree."""
-    from tuna_common.names import DEFAULT_NAMESPACE
-    ns = namespace.strip('/')
-    return '' if '/' + ns == DEFAULT_NAMESPACE else ns + '/'
 
 
 # The simulator's outputs, by their keys in expected_graph; the simulator starts only when

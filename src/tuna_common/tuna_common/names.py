@@ -31,6 +31,22 @@ FRAME_BASE = 'base_link'
 FRAME_IMU = 'imu_link'
 FIN_JOINT = 'caudal_fin_joint'
 
+
+def frame_prefix(namespace: str) -> str:
+    """TF frame prefix of the fish in ``namespace``: none in the default namespace (frames
+    as REP-105 names them), '<ns>/' in any other, so fish side by side share one TF tree."""
+    ns = namespace.strip('/')
+    return '' if '/' + ns == DEFAULT_NAMESPACE else ns + '/'
+
+
+def frame_prefix_problem(prefix: str) -> str:
+    """Why ``prefix`` is not a frame prefix ('' or 'name/', no leading '/'); '' if it is."""
+    if prefix == '' or (prefix.endswith('/') and not prefix.startswith('/')
+                        and ' ' not in prefix and '//' not in prefix):
+        return ''
+    return f"frame prefix {prefix!r} must be '' or end with '/' and not start with '/'"
+
+
 DRIVE_MODES = ('cruise', 'burst')  # index = tuna_msgs/GaitCommand DRIVE_* value
 
 

@@ -41,15 +41,6 @@ TRAIL_COLOUR = (0.10, 0.65, 0.90, 0.9)
 TEXT_COLOUR = (1.0, 1.0, 1.0, 1.0)
 
 
-def check_prefix(value: str) -> Optional[str]:
-    """Why ``value`` is not a frame prefix ('' or 'name/' without a leading '/'), or None."""
-    if value == '':
-        return None
-    if value.startswith('/') or not value.endswith('/') or ' ' in value:
-        return "must be '' or end with '/' and not start with '/', e.g. 'fish2/'"
-    return None
-
-
 class StatePublisher(Node):
 
     def __init__(self) -> None:
@@ -63,9 +54,9 @@ class StatePublisher(Node):
         self.prefix = declare(self, 'frame_prefix', '',
                               "prefix of every frame name ('' or e.g. 'fish2/')",
                               read_only=True)
-        why = check_prefix(self.prefix)
+        why = names.frame_prefix_problem(self.prefix)
         if why:
-            raise ValueError(f'frame_prefix {self.prefix!r}: {why}')
+            raise ValueError(why)
         self.markers_on = declare(self, 'publish_markers', True,
                                   'publish the trail and caption markers', read_only=True)
         window = declare(self, 'trail_window', 20.0, 'length of the head trail in time',

@@ -48,6 +48,10 @@ class HBridgeNode(Node):
                          3, 3, read_only=True)
         self.port = declare(self, 'port', '/dev/ttyUSB0', 'serial device of the board',
                             read_only=True)
+        self.prefix = declare(self, 'frame_prefix', '',
+                              "prefix of the frame ids ('' or e.g. 'fish2/')", read_only=True)
+        if names.frame_prefix_problem(self.prefix):
+            raise ValueError(names.frame_prefix_problem(self.prefix))
         self.baud = declare(self, 'baud', p.DEFAULT_BAUD, 'baud rate', 9600, 4_000_000,
                             read_only=True)
         rate = declare(self, 'telemetry_rate', 100, 'telemetry rate asked of the board',
@@ -291,7 +295,7 @@ class HBridgeNode(Node):
         ax, ay, az = self.cal.accel(t.accel)
         imu = Imu()
         imu.header.stamp = stamp
-        imu.header.frame_id = names.FRAME_IMU
+        imu.header.frame_id = self.prefix + names.FRAME_IMU
         imu.orientation_covariance[0] = -1.0  # the MPU6050 gives no orientation
         imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = gx, gy, gz
         imu.linear_acceleration.x = ax
@@ -302,8 +306,8 @@ class HBridgeNode(Node):
     def _publish_truth(self, g: p.GroundTruth, stamp_s: float) -> None:
         od = Odometry()
         od.header.stamp = self._stamp(stamp_s)
-        od.header.frame_id = names.FRAME_ODOM
-        od.child_frame_id = names.FRAME_BASE
+        od.header.frame_id = self.prefix + names.FRAME_ODOM
+        od.child_frame_id = self.prefix + names.FRAME_BASE
         x, y, psi = g.pose
         od.pose.pose.position.x, od.pose.pose.position.y = float(x), float(y)
         od.pose.pose.orientation.z = math.sin(0.5 * psi)

@@ -95,6 +95,10 @@ class SimNode(Node):
         fin_c = declare(self, 'fin_damping', body.fin_damping,
                         'passive fin joint viscous damping', 0.0, 1.0, unit='N m s/rad',
                         read_only=True)
+        self.prefix = declare(self, 'frame_prefix', '',
+                              "prefix of the frame ids ('' or e.g. 'fish2/')", read_only=True)
+        if names.frame_prefix_problem(self.prefix):
+            raise ValueError(names.frame_prefix_problem(self.prefix))
         self.delay = declare(self, 'command_delay', COMMAND_DELAY_S,
                              'latency from the joint sample to the coil command taking effect',
                              0.0, 0.1, unit='s', read_only=True)
@@ -304,7 +308,7 @@ class SimNode(Node):
         self.js_pub.publish(js)
         imu = Imu()
         imu.header.stamp = c.clock
-        imu.header.frame_id = names.FRAME_IMU
+        imu.header.frame_id = self.prefix + names.FRAME_IMU
         imu.orientation_covariance[0] = -1.0  # the MPU6050 gives no orientation
         imu.angular_velocity.z = float(r.gyro_z)
         imu.linear_acceleration.x = float(r.accel[0])
@@ -313,8 +317,8 @@ class SimNode(Node):
         self.imu_pub.publish(imu)
         od = Odometry()
         od.header.stamp = c.clock
-        od.header.frame_id = names.FRAME_ODOM
-        od.child_frame_id = names.FRAME_BASE
+        od.header.frame_id = self.prefix + names.FRAME_ODOM
+        od.child_frame_id = self.prefix + names.FRAME_BASE
         x, y, psi = (float(v) for v in r.odom_pose)
         od.pose.pose.position.x, od.pose.pose.position.y = x, y
         od.pose.pose.orientation.z = math.sin(0.5 * psi)
