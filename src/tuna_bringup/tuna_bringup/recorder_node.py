@@ -2,14 +2,18 @@
 
 Like ``ros2 bag record -a`` with rosbag2's MCAP storage: topics are discovered while the graph
 runs; each is subscribed with a QoS compatible with all its publishers (reliable only if all
-offer reliable, transient-local only if all offer it). Log time is the receive time on the node
-clock (ROS time: the simulator's /clock when use_sim_time is set); publish time is the message's
-own stamp when its first field is a Header or Time.
+offer reliable, transient-local only if all offer it), and recorded with the QoS profiles and
+type hash its publishers advertise. Log time is the receive time on the node clock (ROS time:
+the simulator's /clock when use_sim_time is set); publish time is the message's own stamp when
+its first field is a Header or Time and that stamp is on the same clock, else the log time
+(bagfile.publish_time_for).
 """
 
+import json
 import os
 import re
 import time
+from typing import List, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -22,19 +26,65 @@ from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 
-from .bagfile import QosDescription, RecordingWriter, stamp_from_cdr
+from .bagfile import publish_time_for, QosDescription, RecordingWriter, stamp_from_cdr
 from .msgdefs import (DefinitionNotFound, first_field_is_stamp, full_definition,
                       message_class)
 
 
-def _describe(profile) -> QosDescription:
+def _policy_name(policy) -> str:
+    # rclpy's enum names lower-cased are rmw's strings (rmw/src/qos_string_conversions.c);
+    # UNKNOWN is what discovery reports for a policy DDS does not carry (history of /rosout).
+    return policy.name.lower()
+
+
+def describe_qos(profile) -> QosDescription:
+    """An offered rclpy QoSProfile as rosbag2 records it: every policy as discovered."""
     return QosDescription(
-        history='keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last',
-        depth=int(profile.depth),
-        reliability=('best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                     else 'reliable'),
-        durability=('transient_local'
-                    if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL else 'volatile'))
+        history=_policy_name(profile.history), depth=int(profile.depth),
+        reliability=_policy_name(profile.reliability),
+        durability=_policy_name(profile.durability),
+        liveliness=_policy_name(profile.liveliness),
+        deadline_ns=int(profile.deadline.nanoseconds),
+        lifespan_ns=int(profile.lifespan.nanoseconds),
+        liveliness_lease_duration_ns=int(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def advertised_type_hash(type_hashes: Sequence) -> str:
+    """The topic's type hash as rosbag2's recorder derives it from its publishers
+    (type_description_hash_for_topic(), rosbag2_transport recorder.cpp): unset hashes
+    (version 0) are skipped, one that all others agree on is taken, a conflict gives ''."""
+    found: Optional[str] = None
+    for h in type_hashes:
+        if getattr(h, 'version', 0) != 1:
+            continue  # unset, or a version rosbag2 does not stringify either
+        text = str(h)
+        if found is not None and text != found:
+            return ''
+        found = text
+    return found or ''
+
+
+def local_type_hash(type_name: str, search: Optional[List[str]] = None) -> str:
+    """RIHS01 hash of ``type_name`` from the type description rosidl installs
+    (share/<pkg>/msg/<Type>.json), for publishers that advertise none."""
+    parts = type_name.split('/')
+    if len(parts) != 3:
+        return ''
+    pkg, kind, name = parts
+    prefixes = search if search is not None else [
+        p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    for prefix in prefixes:
+        path = os.path.join(prefix, 'share', pkg, kind, name + '.json')
+        try:
+            with open(path, encoding='utf-8') as f:
+                hashes = json.load(f).get('type_hashes', [])
+        except (OSError, ValueError):
+            continue
+        for entry in hashes:
+            if entry.get('type_name') == type_name:
+                return str(entry.get('hash_string', ''))
+    return ''
 
 
 class Recorder(Node):
@@ -127,21 +177,21 @@ class Recorder(Node):
                              else ReliabilityPolicy.BEST_EFFORT),
                 durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                             else DurabilityPolicy.VOLATILE))
-            type_hash = ''
-            th = getattr(pubs[0], 'topic_type_hash', None)
-            if th is not None:
-                type_hash = str(th)
+            type_hash = (advertised_type_hash([getattr(p, 'topic_type_hash', None)
+                                               for p in pubs])
+                         or local_type_hash(type_name))
             self.writer.add_topic(topic, type_name, definition,
-                                  [_describe(p) for p in offered], type_hash)
+                                  [describe_qos(p) for p in offered], type_hash)
             self._subs[topic] = self.create_subscription(
                 msg_type, topic, lambda data, t=topic: self._on_message(t, data), sub_qos,
                 raw=True)
             self.get_logger().debug(f'recording {topic} [{type_name}]')
 
     def _on_message(self, topic: str, data: bytes) -> None:
+        # One clock for both times: the node's ROS clock (simulated time in lockstep runs).
         now = self.get_clock().now().nanoseconds
-        pub = stamp_from_cdr(data) if self._stamped.get(topic) else None
-        self.writer.write(topic, data, now, pub)
+        stamp = stamp_from_cdr(data) if self._stamped.get(topic) else None
+        self.writer.write(topic, data, now, publish_time_for(stamp, now))
 
     def _status(self) -> None:
         total = sum(s.count for s in self.writer.stats.values())
