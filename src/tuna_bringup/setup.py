@@ -11,7 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,6 +25,7 @@ setup(
             'tuna = tuna_bringup.cli:main',
             'recorder = tuna_bringup.recorder_node:main',
             'replay = tuna_bringup.replay_node:main',
+            'view = tuna_bringup.view_node:main',
         ],
     },
 )

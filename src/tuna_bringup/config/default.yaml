@@ -34,3 +34,9 @@ cpg:
   convergence_time: 0.5   # s
   heading_mode: 'off'     # off | heading (the head gyro holds heading_target)
   heading_target: 0.0     # rad, relative to the heading at the start
+
+view:                 # the live Foxglove view of the run (tuna run --view; docs/view.md)
+  enabled: false
+  host: 127.0.0.1     # bind address; 0.0.0.0 opens the graph to the network
+  port: 8765          # ws://host:port; 0: any free port (in logs/view.log)
+  allow: []           # capabilities granted to clients: client_publish, parameters

@@ -19,6 +19,8 @@ TIMINGS = ('lockstep', 'realtime')
 CONTROL_MODES = ('open_loop', 'closed_loop')
 ESTIMATORS = ('fast', 'paper')
 HEADING_MODES = ('off', 'heading')
+# What the live view may let its clients do (view_core.CAPABILITIES; none by default).
+VIEW_CAPABILITIES = ('client_publish', 'parameters')
 JOINT_LIMIT = 0.6  # rad, the joint stops
 
 
@@ -153,7 +155,26 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
     number('cpg.convergence_time', cfg['cpg'].get('convergence_time'), 0.01, 10.0)
     choice('cpg.heading_mode', cfg['cpg'].get('heading_mode'), HEADING_MODES)
     number('cpg.heading_target', cfg['cpg'].get('heading_target'), -math.pi, math.pi)
+    _validate_view(cfg.get('view'), ref['view'], p)
     return p
+
+
+def _validate_view(v: Any, ref: Dict[str, Any], p: List[str]) -> None:
+    if not isinstance(v, dict):
+        p.append('view must be a mapping')
+        return
+    p.extend(f'unknown key view.{key}' for key in v if key not in ref)
+    if not isinstance(v.get('enabled'), bool):
+        p.append(f'view.enabled must be true or false (got {v.get("enabled")!r})')
+    host = v.get('host')
+    if not isinstance(host, str) or not host.strip() or any(c.isspace() for c in host):
+        p.append(f'view.host must be a host name or address (got {host!r})')
+    port = v.get('port')
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        p.append(f'view.port must be an integer in [0, 65535] (got {port!r})')
+    allow = v.get('allow', [])
+    if not isinstance(allow, list) or any(a not in VIEW_CAPABILITIES for a in allow):
+        p.append(f'view.allow must be a list of {", ".join(VIEW_CAPABILITIES)} (got {allow!r})')
 
 
 def n_joints(cfg: Dict[str, Any]) -> int:

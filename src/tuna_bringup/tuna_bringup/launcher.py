@@ -91,6 +91,12 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
                                    bus_voltage=float(s['bus_voltage']))))
     nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
                           dict(sim_time, output=mcap_path)))
+    v = cfg.get('view') or {}
+    if v.get('enabled'):
+        # The live Foxglove view (docs/view.md); the graph does not wait for it.
+        nodes.append(NodeSpec('view', 'tuna_bringup', 'view', dict(
+            sim_time, host=str(v['host']), port=int(v['port']),
+            **{cap: cap in (v.get('allow') or []) for cap in config_mod.VIEW_CAPABILITIES})))
     return nodes
 
 

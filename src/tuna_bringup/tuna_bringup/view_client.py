@@ -16,6 +16,7 @@ import websockets
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
 OP_MESSAGE_DATA = 0x01
+UNKNOWN_CHANNEL = 'Unknown channel ID: '
 
 
 class ViewClient:
@@ -70,6 +71,13 @@ class ViewClient:
                 self.channels.pop(cid, None)
         else:
             self.control.append(msg)
+            # The SDK's server announces a channel to a client just before it accepts
+            # subscriptions to it: a subscription sent at once can be refused; forget it, so
+            # that the next subscribe tries again.
+            text = msg.get('message', '') if op == 'status' else ''
+            if text.startswith(UNKNOWN_CHANNEL):
+                cid = int(text[len(UNKNOWN_CHANNEL):])
+                self.subscriptions = {s: c for s, c in self.subscriptions.items() if c != cid}
         return None
 
     def channel_id(self, topic: str) -> Optional[int]:
