@@ -47,9 +47,10 @@ def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in()
     cfg = config.load_config()
     sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     got = {k: v for k, v in sim.params.items() if k.startswith('start_subscribers_')}
-    # /clock: cpg, three controllers, recorder, launcher; joint states: controllers, recorder.
-    assert got == {'start_subscribers_clock': 6, 'start_subscribers_joint_states': 4,
-                   'start_subscribers_imu': 1, 'start_subscribers_odom': 2}
+    # /clock: cpg, three controllers, recorder, launcher; joint states: controllers, recorder,
+    # state publisher; odom: recorder, launcher, state publisher.
+    assert got == {'start_subscribers_clock': 6, 'start_subscribers_joint_states': 5,
+                   'start_subscribers_imu': 1, 'start_subscribers_odom': 3}
     cfg['cpg']['heading_mode'] = 'heading'
     sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     assert sim.params['start_subscribers_imu'] == 2
