@@ -38,9 +38,24 @@ def _run_overrides(a: argparse.Namespace) -> Dict[str, Any]:
         o['controller']['estimator'] = a.estimator
     if a.heading is not None:
         o['cpg'] = {'heading_mode': 'heading', 'heading_target': a.heading}
+    view = _view_overrides(a)
+    if view:
+        o['view'] = view
     if a.amplitudes is not None and a.offsets is None:
         g['offsets'] = [0.0] * len(g['amplitudes'])
     return o
+
+
+def _view_overrides(a: argparse.Namespace) -> Dict[str, Any]:
+    """--view, and --view-port / --view-host, which imply it."""
+    v: Dict[str, Any] = {}
+    if a.view_port is not None:
+        v['port'] = a.view_port
+    if a.view_host is not None:
+        v['host'] = a.view_host
+    if a.view or v:
+        v['enabled'] = True
+    return v
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -73,8 +88,21 @@ def cmd_replay(a: argparse.Namespace) -> int:
         return 1
     from .replay_node import replay
     topics = [t for t in (a.topics or []) if t]
-    return replay(a.file, rate=a.rate, loop=a.loop, topics=topics, start=a.start,
-                  end=a.end or 0.0, wait=a.wait_for_subscribers)
+    view, proc = _view_overrides(a), None
+    if view:
+        from .view_node import start_process, stop_process
+        try:
+            v = config_mod.load_config(None, {'view': view})['view']
+        except ValueError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        proc = start_process(v['host'], v['port'])
+    try:
+        return replay(a.file, rate=a.rate, loop=a.loop, topics=topics, start=a.start,
+                      end=a.end or 0.0, wait=a.wait_for_subscribers)
+    finally:
+        if proc is not None:
+            stop_process(proc)
 
 
 def cmd_report(a: argparse.Namespace) -> int:
@@ -144,6 +172,15 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     return 0
 
 
+def _add_view_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--view', action='store_true',
+                   help='serve the graph live to Foxglove (ws://127.0.0.1:8765, docs/view.md)')
+    p.add_argument('--view-port', type=int, metavar='PORT',
+                   help='port of the view (default 8765; implies --view)')
+    p.add_argument('--view-host', metavar='HOST',
+                   help='address the view binds to (default 127.0.0.1; implies --view)')
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='tuna', description='The tuna robot-fish workspace.')
     sub = p.add_subparsers(dest='command', required=True)
@@ -174,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--heading', type=float, metavar='RAD',
                    help='hold this heading (rad, relative to the start) with the head gyro')
     r.add_argument('--no-status', action='store_true', help='no live status line')
+    _add_view_arguments(r)
     r.set_defaults(func=cmd_run)
 
     i = sub.add_parser('info', help='what a recording holds (like ros2 bag info)')
@@ -189,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument('--end', type=float, default=None, help='end offset, s')
     rp.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
                     help='wait up to S s until every topic has a subscriber')
+    _add_view_arguments(rp)
     rp.set_defaults(func=cmd_replay)
 
     rep = sub.add_parser('report', help='a Markdown report with plots of a run folder')

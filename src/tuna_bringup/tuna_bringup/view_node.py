@@ -13,6 +13,8 @@ capabilities of view_core.CAPABILITIES (docs/view.md).
 
 from collections import deque
 import re
+import signal
+import subprocess
 import threading
 from typing import Dict, List, Optional, Tuple
 
@@ -293,6 +295,26 @@ def _as_type(value: object, ros_type: Optional[int]) -> object:
     if ros_type == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, list):
         return [float(v) for v in value]
     return value
+
+
+def start_process(host: str, port: int, use_sim_time: bool = True) -> subprocess.Popen:
+    """The view as a process beside this one (``tuna replay --view``); it logs to this
+    terminal. Its own session, so that a Ctrl-C reaches this process, which then stops it."""
+    from .launcher import executable_path
+    return subprocess.Popen(
+        [executable_path('tuna_bringup', 'view'), '--ros-args', '-p', f'host:={host}',
+         '-p', f'port:={int(port)}', '-p', f'use_sim_time:={str(use_sim_time).lower()}'],
+        start_new_session=True)
+
+
+def stop_process(proc: subprocess.Popen, grace: float = 10.0) -> Optional[int]:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return proc.wait()
 
 
 def main(args=None) -> int:
