@@ -30,6 +30,7 @@ import math
 import time
 from typing import Dict, List, Optional
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -350,9 +351,11 @@ class SimNode(Node):
             values['real_time_factor'] = f'{rtf:.3f}'
         if math.isfinite(phys):
             values['physics_real_time_factor'] = f'{phys:.1f}'
+        # Stamped with the simulated time the simulator owns, as every other stamp of the run.
+        stamp = Time()
+        stamp.sec, stamp.nanosec = divmod(self._t_ns(), 1_000_000_000)
         self.diag_pub.publish(status_array(
-            self.get_clock().now().to_msg(), f'{self.get_namespace().rstrip("/")}/sim', state,
-            values))
+            stamp, f'{self.get_namespace().rstrip("/")}/sim', state, values))
 
 
 def main(args=None) -> int:
