@@ -7,7 +7,7 @@ import os
 from conftest import next_domain, tuna
 import pytest
 from test_graph import read_ros2_messages
-from tuna_description.geometry import fish_geometry, joint_transforms
+from tuna_description.geometry import fish_geometry, joint_transforms, segment_mesh
 from tuna_description.urdf import urdf_xml
 from tuna_sim.params import BodyParams
 import yourdfpy
@@ -87,6 +87,16 @@ def check_tf(msgs, prefix: str, fin: str) -> None:
     od_xy = {(o.pose.pose.position.x, o.pose.pose.position.y) for o in odoms}
     assert all((pt.x, pt.y) in od_xy for pt in trail.points)
     assert '3.00 Hz' in last['caption'].text and 'm/s' in last['caption'].text
+    # The body as frame-locked triangles in each link frame: the meshes of the URDF.
+    (_, body), = msgs[f'{ns}/body_markers']
+    frames = {mk.header.frame_id: mk for mk in body.markers}
+    assert set(frames) == {p + n for n in ('base_link', 'link1', 'link2', 'link3',
+                                           'caudal_fin')}
+    for name, mk in frames.items():
+        tris = segment_mesh(geom, name[len(p):])
+        assert mk.type == 11 and mk.frame_locked     # visualization_msgs TRIANGLE_LIST
+        assert len(mk.points) == tris.size // 3
+        assert (mk.points[-1].x, mk.points[-1].y) == pytest.approx(tuple(tris[-1, -1, :2]))
 
 
 def test_run_records_tf_robot_description_and_markers(default_run):

@@ -124,6 +124,7 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
         '/tf_static': (sp, rec),
         'robot_description': (sp, rec),
         'markers': (sp, rec),
+        'body_markers': (sp, rec),
     }
     if cfg['sim'].get('fin_joint', 'rigid') == 'passive' and not hb:
         g['fin_state'] = ({'sim'}, rec | sp)

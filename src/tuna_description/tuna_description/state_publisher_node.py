@@ -10,7 +10,10 @@ URDF, for this fish's tree, plus what the URDF cannot show):
   link<i-1> -> link<i> from ``joint_states``, each at the stamp of the message it comes from;
   with the passive fin, link<n> -> caudal_fin from ``fin_state``;
 - ``markers`` (visualization_msgs/MarkerArray): the head's trail in odom and a caption with
-  speed and commanded gait, every ``marker_period`` of ROS time.
+  speed and commanded gait, every ``marker_period`` of ROS time;
+- ``body_markers`` (MarkerArray, latched, once): the URDF's meshes as frame-locked
+  TRIANGLE_LIST markers in each link frame, so a viewer draws the fish from TF alone, with no
+  mesh files to resolve (a recording opened anywhere shows the body).
 
 Every frame is ``frame_prefix`` + its name, so two fish share one TF tree. Without odometry
 (the hbridge backend with a real board) there is no odom -> base_link: base_link is the root.
@@ -32,10 +35,10 @@ from tuna_msgs.msg import GaitCommand
 from tuna_sim.params import BodyParams, FIN_JOINTS
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .geometry import fish_geometry, FRAME_BASE
+from .geometry import fish_geometry, FRAME_BASE, FRAME_IMU, segment_mesh
 from .state import (fin_transform, gait_text, moving_transforms, quaternion_yaw,
                     static_transforms, Trail, Transform, yaw_quaternion)
-from .urdf import urdf_xml
+from .urdf import BODY_COLOUR, COLOURS, urdf_xml
 
 TRAIL_COLOUR = (0.10, 0.65, 0.90, 0.9)
 TEXT_COLOUR = (1.0, 1.0, 1.0, 1.0)
@@ -84,6 +87,9 @@ class StatePublisher(Node):
             self.create_subscription(JointState, names.FIN_STATE, self._on_fin, qos.STREAM)
 
         self.desc_pub.publish(String(data=urdf_xml(self.geom, self.prefix)))
+        if self.markers_on:
+            body_pub = self.create_publisher(MarkerArray, names.BODY_MARKERS, qos.TF_STATIC)
+            body_pub.publish(self._body_markers())
         stamp = self.get_clock().now().to_msg()
         self.static_pub.publish(self._message(stamp, static_transforms(self.geom)))
 
@@ -100,6 +106,24 @@ class StatePublisher(Node):
              t.transform.rotation.w) = q
             out.transforms.append(t)
         return out
+
+    def _body_markers(self) -> MarkerArray:
+        arr = MarkerArray()
+        for k, lk in enumerate(self.geom.links):
+            if lk.name == FRAME_IMU:
+                continue
+            mk = Marker(ns='body', id=k, type=Marker.TRIANGLE_LIST, action=Marker.ADD,
+                        frame_locked=True)
+            mk.header.frame_id = self.prefix + lk.name
+            mk.pose.orientation.w = 1.0
+            mk.scale.x = mk.scale.y = mk.scale.z = 1.0
+            (mk.color.r, mk.color.g, mk.color.b) = COLOURS.get(lk.name, BODY_COLOUR)
+            mk.color.a = 1.0
+            tris = segment_mesh(self.geom, lk.name)
+            mk.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                         for p in tris.reshape(-1, 3)]
+            arr.markers.append(mk)
+        return arr
 
     def _on_joints(self, m: JointState) -> None:
         try:
