@@ -137,3 +137,26 @@ def test_capabilities_are_granted_only_by_their_hooks():
     finally:
         server.stop()
         book.close()
+
+
+def test_a_read_only_server_refuses_publishing_and_parameters():
+    book = ChannelBook()
+    server = start_server(book, '127.0.0.1', 0, 'test')
+    try:
+        async def run():
+            client = await ViewClient.connect(f'ws://127.0.0.1:{server.port}')
+            assert client.server_info['capabilities'] == []
+            assert 'supportedEncodings' not in client.server_info
+            cid = await client.advertise('/tuna/gait_command', 'tuna_msgs/msg/GaitCommand')
+            await client.publish(cid, b'\x00\x01\x00\x00abcd')
+            await client.request({'op': 'getParameters', 'parameterNames': [], 'id': 'a'})
+            await _drain(client)
+            await client.close()
+            return [m['message'] for m in client.control if m.get('op') == 'status']
+
+        refusals = asyncio.run(run())
+        assert 'Server does not support clientPublish capability' in refusals
+        assert 'Server does not support parameters capability' in refusals
+    finally:
+        server.stop()
+        book.close()

@@ -99,6 +99,11 @@ class ViewClient:
             await self.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
         return [s['id'] for s in subs]
 
+    async def subscribe_topics(self, topics) -> List[int]:
+        """Subscribe to those of ``topics`` advertised and not subscribed yet."""
+        return await self.subscribe([cid for cid, ch in self.channels.items()
+                                     if ch['topic'] in topics])
+
     async def subscribe_all(self) -> List[int]:
         """Subscribe to every channel advertised so far (call again for later ones)."""
         return await self.subscribe(list(self.channels))
