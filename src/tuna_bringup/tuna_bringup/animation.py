@@ -179,11 +179,14 @@ def render_swim_gif(path: str, geom: FishGeometry, track: SwimTrack, seconds: fl
             dr.line(px([(gx, y0), (gx, y1)]), fill=GRID, width=ss)
         for gy in np.arange(math.ceil(y0 / bar) * bar, y1, bar):
             dr.line(px([(x0, gy), (x1, gy)]), fill=GRID, width=ss)
-        if k > 0:
-            dr.line(px(trail[:k + 1]), fill=TRAIL, width=2 * ss, joint='curve')
         for name, poly in polys[k].items():
             fill = HEAD if name == FRAME_BASE else FIN if name == FRAME_FIN else BODY
             dr.polygon(px(poly), fill=fill, outline=EDGE, width=ss)
+        # The trail over the body: the body covers the head's last body length of path.
+        if k > 0:
+            dr.line(px(trail[:k + 1]), fill=TRAIL, width=2 * ss, joint='curve')
+        (hx, hy), = px([trail[k]])
+        dr.ellipse([hx - 3 * ss, hy - 3 * ss, hx + 3 * ss, hy + 3 * ss], fill=TRAIL)
         # Scale bar, bottom left.
         bx, by = 14 * ss, sh - 16 * ss
         dr.line([(bx, by), (bx + bar * sp, by)], fill=TEXT, width=3 * ss)
