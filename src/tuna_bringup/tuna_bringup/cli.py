@@ -113,7 +113,7 @@ def cmd_report(a: argparse.Namespace) -> int:
     except (RecordingError, ValueError, OSError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
-    print(f'report written to {path}')
+    print(f'report written to {path} (and report.html beside it)')
     return 0
 
 
@@ -230,9 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_view_arguments(rp)
     rp.set_defaults(func=cmd_replay)
 
-    rep = sub.add_parser('report', help='a Markdown report with plots of a run folder')
+    rep = sub.add_parser('report', help='report.md and report.html (plots, the swim) of a run')
     rep.add_argument('run', help='run folder (runs/<name>)')
-    rep.add_argument('--out', help='folder for report.md and plots (default: the run folder)')
+    rep.add_argument('--out', help='folder for the reports and figures (default: the run folder)')
     rep.set_defaults(func=cmd_report)
 
     sw = sub.add_parser('sweep', help='gait grid on the simulator core, CSV (and PNG)')
