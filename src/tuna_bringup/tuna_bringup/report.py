@@ -9,11 +9,13 @@ Coil currents are not in the recording (the graph publishes none), so there is n
 
 Long runs: the animation covers the last ANIM_SECONDS whatever the length, and long series
 are drawn as min/max per bin (MAX_POINTS points), which looks the same as every sample at the
-figure's resolution. Measured on a synthetic 10-minute recording at 100 Hz (600 k messages,
-19 MB, the graph's topics): 15.2 s in all, of which 13.8 s is reading and decoding the
-recording (summary.load_run: MCAP reading and rclpy deserialization, shared with the run
-summary) and 1.4 s the figures, the GIF and both files; a 10 s run takes 1.8 s (one core of a
-shared two-core machine).
+figure's resolution. Measured with `./tuna report` on a synthetic 10-minute recording at
+100 Hz (the graph's topics, 605 k messages, 19 MB; test_report.write_synthetic_run): 14.5 s
+wall, 14.6 s CPU, of which 12.6 s is reading and decoding the recording (summary.load_run,
+rclpy deserialization and MCAP reading, shared with the run summary) and 1.9 s the figures,
+the GIF (101 frames, 0.2 MB) and both files; peak memory 590 MB (load_run keeps every
+message). A 10 s recording: 1.6 s CPU. (One core of a shared two-core machine; wall time
+doubles when the other core is busy.)
 """
 
 import base64
@@ -91,6 +93,8 @@ def amplitude_spectrum(t: np.ndarray, x: np.ndarray,
     if t.size < 8 or t[-1] <= t[0]:
         return np.zeros(0), np.zeros(0)
     dt = float(np.median(np.diff(t)))
+    if dt <= 0.0:
+        return np.zeros(0), np.zeros(0)
     u = np.interp(np.arange(t[0], t[-1], dt), t, x)
     seg = int(min(len(u), max(8, round(segment_s / dt))))
     nfft = max(seg, 4096)
