@@ -131,13 +131,17 @@ def _swim(d: RunData, cfg: Dict[str, Any], out_dir: str) -> Dict[str, str]:
         return {}
     geom = _geometry(cfg, len(cols))
     odom = d.odom_t.size > 1
+    if d.fin_t.size:    # the simulator's fin_state
+        fin_t, fin_angle = d.fin_t, d.fin_angle
+    elif fin_col is not None:
+        fin_t, fin_angle = d.joint_t, d.joint_pos[:, fin_col]
+    else:
+        fin_t = fin_angle = None
     track = SwimTrack(d.joint_t, d.joint_pos[:, cols],
                       d.odom_t if odom else None, d.odom_xy if odom else None,
-                      d.odom_yaw if odom else None,
-                      d.joint_t if fin_col is not None else None,
-                      d.joint_pos[:, fin_col] if fin_col is not None else None)
+                      d.odom_yaw if odom else None, fin_t, fin_angle)
     note = ''
-    if geom.passive_fin and fin_col is None:
+    if geom.passive_fin and fin_t is None:
         note = 'passive fin: its angle is not recorded, drawn straight on the last link'
     info = render_swim_gif(os.path.join(out_dir, 'swim.gif'), geom, track, ANIM_SECONDS,
                            ANIM_FPS, swing_hz=float(cfg['gait']['frequency']), note=note)

@@ -35,6 +35,8 @@ class RunData:
     joint_names: List[str] = field(default_factory=list)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    fin_t: np.ndarray = field(default_factory=lambda: np.zeros(0))      # passive fin only
+    fin_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))  # rad
     ref_t: Dict[int, np.ndarray] = field(default_factory=dict)
     ref_angle: Dict[int, np.ndarray] = field(default_factory=dict)
     coil_t: Dict[int, np.ndarray] = field(default_factory=dict)
@@ -65,6 +67,10 @@ def load_run(path: str, namespace: str = '/tuna') -> RunData:
         d.joint_names = list(js[0].name)
         d.joint_t = np.array([_t(m.header.stamp) for m in js])
         d.joint_pos = np.array([list(m.position) for m in js])
+    fin = _decode(by_topic.get(f'{ns}/fin_state', []), 'sensor_msgs/msg/JointState')
+    if fin:
+        d.fin_t = np.array([_t(m.header.stamp) for m in fin])
+        d.fin_angle = np.array([m.position[0] for m in fin])
     for i in range(1, len(d.joint_names) + 1):
         refs = _decode(by_topic.get(f'{ns}/joint{i}/reference', []),
                        'tuna_msgs/msg/JointReference')
