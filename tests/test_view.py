@@ -130,9 +130,10 @@ def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(t
         assert list(msg.name) == ['joint1', 'joint2', 'joint3']
         assert all(abs(p) < 0.6 for p in msg.position)
         assert list(decode(payload).position) == list(msg.position)
-        # Log time is the receive time in ROS (simulated) time, the stamps' clock.
+        # Log time is ROS (simulated) time, the stamps' clock, when the view sent it on:
+        # within a poll period or a few steps of the stamp.
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        assert 0 <= log_time - stamp < 10**9
+        assert abs(log_time - stamp) < 0.5e9
     times = [t for t, _ in states]
     assert times == sorted(times) and 3.9e9 <= times[-1] <= 4.01e9
 

@@ -5,7 +5,13 @@ is a Foxglove channel with the recorder's full ``ros2msg`` schema and ``cdr`` en
 CDR bytes go to the clients untouched and Foxglove decodes everything natively. Streams are
 taken best effort (a viewer must not hold back the lockstep graph), latched topics reliable and
 transient local, and a client subscribing to a latched channel first gets its last messages
-(view_core.ChannelBook). Log time is the receive time on the node clock (ROS time).
+(view_core.ChannelBook).
+
+The subscriptions belong to a second node that no executor spins: a wall timer takes what
+they hold, ``poll_rate`` times a second, all topics in one callback. That costs a fraction of
+one executor callback per message, which on a loaded machine is what the lockstep graph would
+otherwise lose (bench/bench_view.py). Log time is the node's ROS time at the take, so within
+one poll period after the receipt.
 
 Read-only by default; the parameters ``client_publish`` and ``parameters`` grant the
 capabilities of view_core.CAPABILITIES (docs/view.md).
@@ -15,7 +21,9 @@ from collections import deque
 import re
 import signal
 import subprocess
+import sys
 import threading
+import time
 from typing import Dict, List, Optional, Tuple
 
 from rcl_interfaces.msg import ParameterType
@@ -32,7 +40,7 @@ from .msgdefs import DefinitionNotFound, full_definition, message_class
 from .view_core import (CAPABILITIES, ChannelBook, MESSAGE_ENCODING, ParameterHooks,
                         publisher_latched, PublishHooks, start_server, subscription_policy)
 
-STREAM_DEPTH = 10          # best-effort streams: a short queue, the newest wins
+STREAM_DEPTH = 100         # best-effort streams: what a late poll still finds, at most
 LATCHED_DEPTH_MAX = 100    # at most this many latched messages kept per topic
 PARAMETER_TIMEOUT_S = 2.0  # a node that does not answer within this is left out
 
@@ -64,8 +72,15 @@ class View(Node):
         period = declare(self, 'discovery_period', 0.5,
                          'how often the graph is scanned for new topics and nodes',
                          0.01, 10.0, unit='s', read_only=True)
+        poll_rate = declare(self, 'poll_rate', 50.0,
+                            'how often the received messages are sent on to the clients',
+                            1.0, 1000.0, unit='Hz', read_only=True)
         self._exclude = re.compile(exclude)
         self._subs: Dict[str, object] = {}
+        # Not spun: its subscriptions are emptied by _poll (no global remaps: its own name).
+        self._data = Node('view_data', namespace=self.get_namespace(), context=self.context,
+                          use_global_arguments=False, enable_rosout=False,
+                          start_parameter_services=False)
         self._failed = set()
         self.book = ChannelBook()
         self._publish = _ClientPublishing(self) if allow_publish else None
@@ -77,6 +92,7 @@ class View(Node):
         # Wall-time timers: discovery and time updates are bookkeeping, not control.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(period, self._discover, clock=wall)
+        self.create_timer(1.0 / poll_rate, self._poll, clock=wall)
         if time_rate > 0.0:
             self.create_timer(1.0 / time_rate, self._broadcast_time, clock=wall)
         self._discover()
@@ -120,13 +136,19 @@ class View(Node):
                              reliability=(ReliabilityPolicy.RELIABLE if reliable
                                           else ReliabilityPolicy.BEST_EFFORT))
         self.book.add(topic, type_name, definition, latched, depth)
-        self._subs[topic] = self.create_subscription(
-            msg_type, topic, lambda data, t=topic: self._on_message(t, data), profile,
-            raw=True)
+        self._subs[topic] = self._data.create_subscription(
+            msg_type, topic, lambda data: None, profile, raw=True)
         self.get_logger().debug(f'showing {topic} [{type_name}]')
 
-    def _on_message(self, topic: str, data: bytes) -> None:
-        self.book.forward(topic, data, self.get_clock().now().nanoseconds)
+    def _poll(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        for topic, sub in self._subs.items():
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self.book.forward(topic, taken[0], now)
 
     def _broadcast_time(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -136,6 +158,11 @@ class View(Node):
     def close(self) -> None:
         self.server.stop()
         self.book.close()
+        self._data.destroy_node()
+        total = sum(self.book.get(t).count for t in self.book.topics())
+        # stderr, not the logger: rosout is gone with the context by now.
+        print(f'view: {total} messages on {len(self._subs)} topics, '
+              f'{time.process_time():.2f} s CPU', file=sys.stderr)
 
 
 class _ClientPublishing(PublishHooks):
