@@ -447,8 +447,10 @@ def _deriv(y, n, water, ideal, bt, sc, em, jt, volts, th_p, thd_p, thdd_p, dy, w
         dy[0] = cvx / sc[_MTOT]
         dy[1] = cvy / sc[_MTOT]
         dy[2] = u[2]
-        for i in range(3):
-            dy[nr + i] = qext[i]
+        # dp/dt = Q + dT/dq_b: dT/dpsi = -(v_head x P)_z (FishSimulator._pdot).
+        dy[nr] = qext[0]
+        dy[nr + 1] = qext[1]
+        dy[nr + 2] = qext[2] - (u[0] * y[nr + 1] - u[1] * y[nr])
     else:
         d = sc[_PIV_D]
         cp = math.cos(q[2])

@@ -208,8 +208,9 @@ class ChainModel:
 
         Returns (Q, Q_ext_base): Q (nq,) is the full right-hand side of M udot = Q (external,
         joint and velocity-product terms); Q_ext_base (3,) = sum_b J_b[:, :3]^T W_b is the
-        external (fluid + user wrench) part on x, y, psi. T does not depend on (x, y, psi),
-        so the base momenta p_b = dT/du_b obey dp_b/dt = Q_ext_base exactly.
+        external (fluid + user wrench) part on x, y, psi. The base momenta p_b = dT/du_b
+        obey dp_b/dt = Q_ext_base + dT/dq_b, where only dT/dpsi = -(v_head x P)_z is nonzero
+        (see FishSimulator._pdot).
         """
         n = self.n
         phi, r, p, cs = self._pts

@@ -28,12 +28,14 @@ joint (BodyParams.fin_joint = 'passive'); base = (x_com, y_com, psi) in water, (
 pivot. The first half, [base, (theta), {theta_f}], are the integrated (free) coordinates.
 The water state integrates the robot's CoM position (rigid masses) instead of the head's;
 the head position is recovered from the shape, x = x_com - com_offset(psi, theta).
-Base momenta p_b = dT/du_b (kinetic energy T incl. added mass) replace the base speeds:
-T does not depend on the base coordinates (translation/rotation invariance), so
-dp_b/dt = Q_ext,b, the external (fluid) generalised force alone. With the fluid off this is
-exactly zero, so RK4 conserves the linear and angular momentum to round-off whatever the
-stiffness of the internal (joint, stop, coil) dynamics, and the CoM velocity evaluated at
-every RK4 stage is exactly zero, so the integrated CoM stays put to round-off as well.
+Base momenta p_b = dT/du_b (kinetic energy T incl. added mass) replace the base speeds, with
+Hamilton's rates dp_b/dt = dT/dq_b + Q_ext,b. T does not depend on the head's position
+(translation invariance), so the linear momentum P = (p_x, p_y) changes by the external
+(fluid) force alone; p_psi, the angular momentum about the moving head point, also has
+dT/dpsi = -(v_head x P)_z (:meth:`FishSimulator._pdot`). With the fluid off P is constant,
+so RK4 conserves it to round-off whatever the stiffness of the internal (joint, stop, coil)
+dynamics, and from rest the CoM velocity at every RK4 stage is exactly zero, so the
+integrated CoM stays put to round-off as well.
 Joint accelerations come from the full Kane system M udot = Q. The passive fin joint is
 internal (a torque pair), so it leaves the base-momentum balance unchanged. Controllers,
 coils and sensors see the n actuated joints only; the fin angle is read with
@@ -235,10 +237,21 @@ class FishSimulator:
         out[pres] = thdd
         return out
 
-    def _pdot(self, u: np.ndarray, qext: np.ndarray) -> np.ndarray:
-        """Base momentum rates: dp_b/dt = B_b^T Q_ext,b (minus pivot damping)."""
+    def _pdot(self, u: np.ndarray, qext: np.ndarray, pb: np.ndarray) -> np.ndarray:
+        """Base momentum rates, Hamilton's dp_b/dt = dT/dq_b + Q_ext,b.
+
+        Water: p_b = (P_x, P_y, p_psi) are conjugate to the head's world position (x, y) and
+        heading psi. T does not depend on x, y; at fixed speeds u it depends on psi through
+        the head's velocity seen in the rotating bodies: dT/dpsi = -(v_head x P)_z with
+        P = (p_x, p_y) the total linear momentum (added mass included), so
+          dP/dt = Q_x,y,   dp_psi/dt = Q_psi - (u_x P_y - u_y P_x).
+        Air pivot: the fish turns about a fixed point with no fluid, T does not depend on
+        psi, dp_psi/dt = B_psi^T Q_ext - pivot damping * psidot.
+        """
         if self._nb == 3:
-            return qext
+            out = qext.copy()
+            out[2] -= u[0] * pb[1] - u[1] * pb[0]
+            return out
         return np.array([self._B[:3, 0] @ qext - self._pivot_damping * u[2]])
 
     def _base_rates(self, u: np.ndarray, dy: np.ndarray) -> None:
@@ -279,7 +292,7 @@ class FishSimulator:
         dy = np.empty(self._size)
         self._base_rates(u, dy)
         dy[nb:nr] = u[3:]
-        dy[nr:nr + nb] = self._pdot(u, qext)
+        dy[nr:nr + nb] = self._pdot(u, qext, y[self._nr:self._nr + nb])
         dy[nr + nb:2 * nr] = self._accel(u, mass, force, bmat, bdu, None)[nb:]
         dy[2 * nr:2 * nr + n] = didt
         dy[2 * nr + n:] = self.em.thermal_rate(cur, temp)
@@ -292,12 +305,12 @@ class FishSimulator:
         dy = np.empty(self._size)
         self._base_rates(u, dy)
         if not self._nf:
-            dy[nb:] = self._pdot(u, qext)
+            dy[nb:] = self._pdot(u, qext, y[self._nr:self._nr + nb])
             return dy
         nr = self._nr
         n = self.n
         dy[nb] = u[3 + n]
-        dy[nr:nr + nb] = self._pdot(u, qext)
+        dy[nr:nr + nb] = self._pdot(u, qext, y[self._nr:self._nr + nb])
         dy[nr + nb] = self._accel(u, mass, force, bmat, bdu, self._thdd)[nb + n]
         return dy
 
