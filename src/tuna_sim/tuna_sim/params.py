@@ -197,12 +197,12 @@ class FluidParams:
       h is the span and there is no axial added mass (thin plate edge-on).
     ``enabled = False`` removes every fluid force (used by the conservation tests).
 
-    ``cd_axial`` = 1.37 on Table I's S_x: fitted by scripts/calibrate_sim.py (with k_lift of
+    ``cd_axial`` = 1.38 on Table I's S_x: fitted by scripts/calibrate_sim.py (with k_lift of
     :class:`FinParams`) to the paper's Fig. 17 (ideal joints, 3 Hz, 0.3 pi, 0.26/0.26/0.12
     rad): steady speed 0.160 m/s and 90 % rise 2.12 s (paper: 0.16 m/s after "about 2 s";
     before the fit, C_D = 0.3, k_lift = 0.95, k_axial 0.1: 0.154 m/s, 4.75 s). The rise time
     is (m + m_ax) over the slope of resistance minus thrust in the surge speed, so a ~2 s
-    rise needs a steep resistance. 1.37 is high for a streamlined hull (C_D ~ 0.3 on S_x, the
+    rise needs a steep resistance. 1.38 is high for a streamlined hull (C_D ~ 0.3 on S_x, the
     previous value); it is read as that hull value times the drag augmentation of an
     undulating body (boundary-layer thinning, Lighthill 1971, Proc. R. Soc. B 179: factor
     ~3-5; Ehrenstein & Eloy 2013, J. Fluid Mech. 718: ~4) plus the losses of the segment
@@ -211,7 +211,7 @@ class FluidParams:
 
     enabled: bool = True
     rho: float = 1000.0
-    cd_axial: float = 1.37
+    cd_axial: float = 1.3816
     cf_lateral: float = 1.5
     added_mass: bool = True
     k_lateral: float = 1.0
