@@ -15,7 +15,7 @@ def test_the_view_is_off_by_default_and_read_only_when_on():
     cfg = config.load_config(None, {'view': {'enabled': True, 'port': 9001}})
     (view,) = _view(cfg)
     assert (view.package, view.executable) == ('tuna_bringup', 'view')
-    assert view.params == {'use_sim_time': True, 'host': '127.0.0.1', 'port': 9001,
+    assert view.params == {'sim_time': True, 'host': '127.0.0.1', 'port': 9001,
                            'client_publish': False, 'parameters': False}
     cfg = config.load_config(None, {'view': {'enabled': True, 'allow': ['client_publish']}})
     assert _view(cfg)[0].params['client_publish'] is True

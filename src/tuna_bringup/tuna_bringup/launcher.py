@@ -94,8 +94,9 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     v = cfg.get('view') or {}
     if v.get('enabled'):
         # The live Foxglove view (docs/view.md); the graph does not wait for it.
+        # sim_time, not use_sim_time: the view reads /clock from its data (view_node.py).
         nodes.append(NodeSpec('view', 'tuna_bringup', 'view', dict(
-            sim_time, host=str(v['host']), port=int(v['port']),
+            sim_time=sim_time['use_sim_time'], host=str(v['host']), port=int(v['port']),
             **{cap: cap in (v.get('allow') or []) for cap in config_mod.VIEW_CAPABILITIES})))
     return nodes
 

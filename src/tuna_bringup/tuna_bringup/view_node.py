@@ -10,8 +10,11 @@ transient local, and a client subscribing to a latched channel first gets its la
 The subscriptions belong to a second node that no executor spins: a wall timer takes what
 they hold, ``poll_rate`` times a second, all topics in one callback. That costs a fraction of
 one executor callback per message, which on a loaded machine is what the lockstep graph would
-otherwise lose (bench/bench_view.py). Log time is the node's ROS time at the take, so within
-one poll period after the receipt.
+otherwise lose (bench/bench_view.py). For the same reason the view keeps ROS time itself
+(parameter ``sim_time``) rather than through use_sim_time, whose own /clock subscription
+would be one executor callback per step: simulated time is the newest /clock sample taken
+(0 before the first), as a use_sim_time clock reads. Log time is the ROS time at the take,
+so within one poll period of the receipt.
 
 Read-only by default; the parameters ``client_publish`` and ``parameters`` grant the
 capabilities of view_core.CAPABILITIES (docs/view.md).
@@ -36,10 +39,12 @@ from tuna_common import qos
 from tuna_common.node_main import run
 from tuna_common.params import declare
 
+from .bagfile import stamp_from_cdr
 from .msgdefs import DefinitionNotFound, full_definition, message_class
 from .view_core import (CAPABILITIES, ChannelBook, MESSAGE_ENCODING, ParameterHooks,
                         publisher_latched, PublishHooks, start_server, subscription_policy)
 
+CLOCK = '/clock'
 STREAM_DEPTH = 100         # best-effort streams: what a late poll still finds, at most
 LATCHED_DEPTH_MAX = 100    # at most this many latched messages kept per topic
 PARAMETER_TIMEOUT_S = 2.0  # a node that does not answer within this is left out
@@ -64,19 +69,26 @@ class View(Node):
         allow_params = declare(self, 'parameters', False,
                                'capability: let clients ' + CAPABILITIES['parameters'],
                                read_only=True)
-        time_rate = declare(self, 'time_rate', 20.0,
-                            'how often clients are told the ROS time (Time capability); '
-                            '0: never', 0.0, 1000.0, unit='Hz', read_only=True)
+        self._sim_time = declare(
+            self, 'sim_time', False,
+            'ROS time is simulated: the newest /clock sample (0 before the first), read from '
+            'the data (as use_sim_time, without its executor callback per step); false: the '
+            'system time', read_only=True)
+        send_time = declare(self, 'broadcast_time', True,
+                            'tell clients the ROS time at each poll (Time capability)',
+                            read_only=True)
         exclude = declare(self, 'exclude', r'^/parameter_events$',
                           'regular expression of topics not shown', read_only=True)
         period = declare(self, 'discovery_period', 0.5,
                          'how often the graph is scanned for new topics and nodes',
                          0.01, 10.0, unit='s', read_only=True)
-        poll_rate = declare(self, 'poll_rate', 50.0,
+        poll_rate = declare(self, 'poll_rate', 30.0,
                             'how often the received messages are sent on to the clients',
                             1.0, 1000.0, unit='Hz', read_only=True)
         self._exclude = re.compile(exclude)
         self._subs: Dict[str, object] = {}
+        self._clock_ns: Optional[int] = None   # the newest /clock sample
+        self._send_time = send_time
         # Not spun: its subscriptions are emptied by _poll (no global remaps: its own name).
         self._data = Node('view_data', namespace=self.get_namespace(), context=self.context,
                           use_global_arguments=False, enable_rosout=False,
@@ -87,14 +99,12 @@ class View(Node):
         self._params = _GraphParameters(self) if allow_params else None
         self.server = start_server(self.book, host, port, f'tuna {self.get_namespace()}',
                                    publish=self._publish, parameters=self._params,
-                                   time=time_rate > 0.0)
+                                   time=send_time)
         self.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{self.server.port}')
-        # Wall-time timers: discovery and time updates are bookkeeping, not control.
+        # Wall-time timers: discovery and forwarding are bookkeeping, not control.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(period, self._discover, clock=wall)
         self.create_timer(1.0 / poll_rate, self._poll, clock=wall)
-        if time_rate > 0.0:
-            self.create_timer(1.0 / time_rate, self._broadcast_time, clock=wall)
         self._discover()
 
     def _discover(self) -> None:
@@ -136,24 +146,34 @@ class View(Node):
                              reliability=(ReliabilityPolicy.RELIABLE if reliable
                                           else ReliabilityPolicy.BEST_EFFORT))
         self.book.add(topic, type_name, definition, latched, depth)
-        self._subs[topic] = self._data.create_subscription(
-            msg_type, topic, lambda data: None, profile, raw=True)
+        sub = self._data.create_subscription(msg_type, topic, lambda data: None, profile,
+                                             raw=True)
+        # /clock first: each poll's messages get the newest ROS time.
+        self._subs = {topic: sub, **self._subs} if topic == CLOCK else {**self._subs, topic: sub}
         self.get_logger().debug(f'showing {topic} [{type_name}]')
 
+    def ros_time_ns(self) -> int:
+        if self._sim_time:
+            return self._clock_ns or 0
+        return self.get_clock().now().nanoseconds
+
     def _poll(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = None
         for topic, sub in self._subs.items():
             with sub.handle:
                 while True:
                     taken = sub.handle.take_message(sub.msg_type, True)
                     if taken is None:
                         break
+                    if topic == CLOCK:
+                        self._clock_ns = stamp_from_cdr(taken[0])
+                    if now is None or topic == CLOCK:
+                        now = self.ros_time_ns()
                     self.book.forward(topic, taken[0], now)
-
-    def _broadcast_time(self) -> None:
-        now = self.get_clock().now().nanoseconds
-        if now > 0:  # with use_sim_time: once /clock has run
-            self.server.broadcast_time(now)
+        if self._send_time:
+            now = self.ros_time_ns()
+            if now > 0:
+                self.server.broadcast_time(now)
 
     def close(self) -> None:
         self.server.stop()
@@ -324,13 +344,13 @@ def _as_type(value: object, ros_type: Optional[int]) -> object:
     return value
 
 
-def start_process(host: str, port: int, use_sim_time: bool = True) -> subprocess.Popen:
+def start_process(host: str, port: int, sim_time: bool = True) -> subprocess.Popen:
     """The view as a process beside this one (``tuna replay --view``); it logs to this
     terminal. Its own session, so that a Ctrl-C reaches this process, which then stops it."""
     from .launcher import executable_path
     return subprocess.Popen(
         [executable_path('tuna_bringup', 'view'), '--ros-args', '-p', f'host:={host}',
-         '-p', f'port:={int(port)}', '-p', f'use_sim_time:={str(use_sim_time).lower()}'],
+         '-p', f'port:={int(port)}', '-p', f'sim_time:={str(sim_time).lower()}'],
         start_new_session=True)
 
 
