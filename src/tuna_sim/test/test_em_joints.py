@@ -53,7 +53,10 @@ def test_burst_mode_gives_more_stall_torque_at_lower_efficiency() -> None:
 
     tc, ic = stall('cruise')
     tb, ib = stall('burst')
-    assert abs(tb / tc - 1.6) < 1e-9 or tb / tc > 1.2
+    # Below both current limits the bridge drives twice the current into coils of mean
+    # constant (1 + burst_coil2) / 2: (1 + 0.6) = 1.6 x the cruise stall torque.
+    assert ib < em.i_lim and ic < p.i_max
+    assert abs(tb / tc - (1.0 + p.burst_coil2)) < 1e-12
     assert tb / ib < tc / ic
 
 

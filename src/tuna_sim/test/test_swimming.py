@@ -12,9 +12,11 @@ def test_fig17_gait_swims_forward_at_plausible_speed() -> None:
     sim = FishSimulator(joints='ideal', env='water', dt=0.001)
     gait = travelling_wave(3.0, FIG17_AMPS, 0.3 * np.pi, ramp=0.5)
     coms = []
+    surge = []
     for _ in range(1000):
         sim.step(0.01, prescribed=gait)
         coms.append(sim.com_position())
+        surge.append(sim.forward_speed())
     coms = np.array(coms)
     assert np.allclose(sim.joint_angles(), gait(sim.t)[0])
     # Mean speed 5-10 s along the mean heading (+x, the fish starts heading +x).
@@ -25,7 +27,10 @@ def test_fig17_gait_swims_forward_at_plausible_speed() -> None:
           'lateral drift %.4f m' % (speed, last, disp[1]))
     assert 0.10 < speed < 0.25
     assert abs(disp[1]) < 0.2 * disp[0]
-    assert sim.forward_speed() > 0.0 or speed > 0.0
+    # Head first: the head's surge velocity (base_link x) over the last three swing periods
+    # averages the CoM's speed (measured: 1.8 % above it, the head's sway and yaw).
+    mean_surge = float(np.mean(surge[-100:]))
+    assert 0.95 * last < mean_surge < 1.05 * last
 
 
 def test_held_prescription_tuple_api() -> None:
