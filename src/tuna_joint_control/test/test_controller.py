@@ -93,9 +93,11 @@ def swing_errors(ts, ths, f, t_from):
 def test_closed_loop_beats_open_loop(estimator, duration, dt):
     base = JointControllerConfig(estimator=estimator, servo=SERVO)
     res = {}
+    last = {}
     for mode in ('open_loop', 'closed_loop'):
         ts, ths, outs, ctl = simulate(replace(base, mode=mode), duration, dt)
         res[mode] = swing_errors(ts, ths, 2.0, duration - 2.0)
+        last[mode] = outs[-1]
         assert max(abs(o.voltage) for o in outs) <= base.bus_voltage
     (a_ol, x_ol, p_ol), (a_cl, x_cl, p_cl) = res['open_loop'], res['closed_loop']
     # The toy plant gives a real open-loop problem (~0.35 deg amplitude, ~1.5 deg offset).
@@ -104,10 +106,19 @@ def test_closed_loop_beats_open_loop(estimator, duration, dt):
     assert abs(a_cl) < shrink * abs(a_ol)
     assert abs(x_cl) < shrink * abs(x_ol)
     assert abs(p_cl) < shrink * abs(p_ol)
-    # Estimated errors reported by the controller agree with the truth in sign and size.
-    last = outs[-1]
-    assert last.estimate is not None and last.estimate.valid
-    assert abs(last.amplitude_error) < 3 * abs(a_ol)
+    # The errors the controller reports (commanded - measured, from its own estimate of the
+    # noisy angle) agree with the noise-free truth: in open loop, where they are large, in
+    # sign and within 10 % (measured 0.5-3.5 %); in closed loop, where both are near zero,
+    # within 0.5 mrad (measured 0.1-0.23 mrad).
+    for mode, (a_true, x_true, _) in res.items():
+        out = last[mode]
+        assert out.estimate is not None and out.estimate.valid
+        if mode == 'open_loop':
+            for est, true in ((out.amplitude_error, a_true), (out.offset_error, x_true)):
+                assert est * true > 0 and abs(est - true) < 0.1 * abs(true)
+        else:
+            assert abs(out.amplitude_error - a_true) < 5e-4
+            assert abs(out.offset_error - x_true) < 5e-4
 
 
 def test_open_loop_tracks_reference_as_given():
