@@ -1,8 +1,11 @@
 """Sensor models: determinism and noise statistics."""
 
-import numpy as np
+from dataclasses import replace
 
-from tuna_sim.params import SensorParams
+import numpy as np
+import pytest
+from tuna_sim.joints import travelling_wave
+from tuna_sim.params import FishParams, SensorParams
 from tuna_sim.sensors import SensorModel
 from tuna_sim.simulator import FishSimulator
 
@@ -54,17 +57,43 @@ def test_noise_statistics_and_quantisation() -> None:
     assert abs(h.std() - np.hypot(p.hall_noise, res / np.sqrt(12))) < 3e-4
 
 
-def test_imu_measures_head_motion() -> None:
-    sim = FishSimulator(joints='ideal', env='water', seed=0)
-    from tuna_sim.joints import travelling_wave
-    sim.step(1.0, prescribed=travelling_wave(2.0, [0.2, 0.2, 0.1], 0.3 * np.pi))
-    r = sim.read_sensors()
-    assert abs(r.gyro_z - sim.head_velocity_body()[2]) < 0.05
-    assert np.allclose(r.odom_pose, sim.head_pose())
-    # Accelerometer vs a finite difference of the body-frame velocity.
-    q0, u0 = sim.state()
-    acc = sim.accelerations()
-    assert np.all(np.isfinite(acc))
+def _imu_velocity_world(sim: FishSimulator, offset) -> np.ndarray:
+    x, y, psi = sim.head_pose()
+    vx, vy, w = sim.head_velocity_body()
+    c, s = np.cos(psi), np.sin(psi)
+    v = np.array([c * vx - s * vy, s * vx + c * vy])
+    r = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    return v + w * np.array([-r[1], r[0]])
+
+
+@pytest.mark.parametrize('offset', [(0.0, 0.0), (0.06, -0.02)])
+def test_imu_measures_head_motion(offset) -> None:
+    """Noise-free IMU: the gyro is the head's yaw rate, the accelerometer the IMU point's
+    acceleration in base_link, against a central difference of its world velocity."""
+    quiet = SensorParams(gyro_noise=0.0, gyro_bias=0.0, accel_noise=0.0,
+                         accel_bias=(0.0, 0.0), imu_offset=offset)
+    sim = FishSimulator(replace(FishParams(), sensors=quiet), joints='ideal', env='water',
+                        seed=0, dt=0.0005)
+    gait = travelling_wave(2.0, [0.2, 0.2, 0.1], 0.3 * np.pi)
+    sim.step(1.0, prescribed=gait)
+    worst = 0.0
+    for _ in range(8):
+        sim.step(0.0495, prescribed=gait)
+        v0 = _imu_velocity_world(sim, offset)
+        sim.step(0.0005, prescribed=gait)
+        r = sim.read_sensors()
+        assert r.gyro_z == sim.head_velocity_body()[2]
+        assert np.array_equal(r.odom_pose, sim.head_pose())
+        assert np.array_equal(r.odom_twist, sim.head_velocity_body())
+        psi = sim.head_pose()[2]
+        sim.step(0.0005, prescribed=gait)
+        v2 = _imu_velocity_world(sim, offset)
+        a = (v2 - v0) / 0.001
+        c, s = np.cos(psi), np.sin(psi)
+        fd = np.array([c * a[0] + s * a[1], -s * a[0] + c * a[1]])
+        worst = max(worst, float(np.max(np.abs(r.accel - fd)) / np.max(np.abs(fd))))
+    # Measured: 3e-5 of the acceleration (the difference's O(h^2) error at h = 0.5 ms).
+    assert worst < 3e-4
 
 
 def test_hall_float_path_matches_numpy_and_passes_nan_through() -> None:
