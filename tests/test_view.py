@@ -87,7 +87,10 @@ def watching(proc, watch):
     return result
 
 
-def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(tmp_path):
+@pytest.fixture(scope='module')
+def watched_run(tmp_path_factory):
+    """A 4 s run at 2.5 Hz with --view; an early client sees it all, a late one joins."""
+    tmp_path = tmp_path_factory.mktemp('view')
     port = free_port()
     proc = start_run(tmp_path, 'view', 4, port, '--view', '--frequency', '2.5')
 
@@ -109,7 +112,11 @@ def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(t
         await asyncio.gather(task, late_task)
         return early, got, late, late_got
 
-    early, got, late, late_got = watching(proc, watch)
+    return watching(proc, watch) + (tmp_path / 'view',)
+
+
+def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(watched_run):
+    early, got, late, late_got, run_dir = watched_run
     info = early.server_info
     assert not {'clientPublish', 'parameters', 'services'} & set(info['capabilities'])
     assert 'Server does not support clientPublish capability' in [
@@ -144,7 +151,7 @@ def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(t
     assert cmd.frequency == 2.5 and list(cmd.amplitude) == [0.26, 0.26, 0.12]
     assert late_got['/tuna/gait_command'] == [(gait_time, gait)]
     # The refused publication never reached the graph.
-    assert recorded(tmp_path / 'view', 'view', '/tuna/gait_command') == [gait]
+    assert recorded(run_dir, 'view', '/tuna/gait_command') == [gait]
 
     if '/tuna/robot_description' in channels:
         (_, urdf), = got['/tuna/robot_description']
@@ -154,6 +161,32 @@ def test_a_foxglove_client_sees_the_run_and_a_late_one_gets_the_latched_topics(t
         assert tf.transforms and all(t.header.frame_id for t in tf.transforms)
     if '/tf_static' in channels:
         assert len(got['/tf_static']) >= 1
+
+
+def test_a_replay_with_view_shows_the_recording(watched_run):
+    """`tuna replay --view`: the recorded bytes, with the recorded (simulated) time."""
+    run_dir = watched_run[-1]
+    port = free_port()
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(next_domain()))
+    proc = subprocess.Popen([TUNA, 'replay', str(run_dir), '--view-port', str(port), '--rate',
+                             '2', '--wait-for-subscribers', '20'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+
+    async def watch():
+        client = await ViewClient.connect(f'ws://127.0.0.1:{port}', timeout=120)
+        got = {}
+        await pump(client, got, ['/tuna/joint_states', '/tuna/gait_command'])
+        return got
+
+    got = watching(proc, watch)
+    recorded_states = recorded(run_dir, 'view', '/tuna/joint_states')
+    states = [p for _, p in got['/tuna/joint_states']]
+    assert len(states) > 0.5 * len(recorded_states)
+    assert set(states) <= set(recorded_states)
+    assert [p for _, p in got['/tuna/gait_command']] == recorded(
+        run_dir, 'view', '/tuna/gait_command')
+    assert 3.5e9 < got['/tuna/joint_states'][-1][0] <= 4.01e9
 
 
 def test_granted_capabilities_let_a_client_steer_the_gait(tmp_path):

@@ -56,6 +56,7 @@ def test_latched_messages_reach_a_late_subscriber_only():
                 'cdr', 'ros2msg', 'std_msgs/msg/String')
             await early.subscribe([ch, early.channel_id('/stream')])
             got = await _drain(early)
+            assert book.wanted() == {'/latched', '/stream'}
             # The last two of three (depth 2), with their receive times; no stream history.
             assert [(t, lt, p) for t, lt, p in got] == [
                 ('/latched', 101, cdr_string('l1')), ('/latched', 102, cdr_string('l2'))]
@@ -68,7 +69,11 @@ def test_latched_messages_reach_a_late_subscriber_only():
             assert [m[1] for m in await _drain(early)] == [103]
             assert [m[1] for m in await _drain(late)] == [103]
             await early.close()
+            await asyncio.sleep(0.3)
+            assert book.wanted() == {'/latched'}   # the late client still watches it
             await late.close()
+            await asyncio.sleep(0.3)
+            assert book.wanted() == set()
 
         asyncio.run(run())
     finally:

@@ -5,7 +5,8 @@ Every ROS topic becomes one Foxglove channel with the topic's name, schema encod
 subscription receives go to the clients untouched. A client that subscribes to the channel of
 a transient-local topic first gets what a transient-local subscriber would get on joining: the
 last message of each publisher (here: the last ``depth`` messages, depth = number of latched
-publishers), sent to that client alone.
+publishers), sent to that client alone. The book also counts each channel's subscribed
+clients, so that a stream nobody watches need not be received at all (``wanted``).
 """
 
 from collections import deque
@@ -75,6 +76,7 @@ class ChannelBook:
         self._make_channel = make_channel
         self._topics: Dict[str, ViewTopic] = {}
         self._by_channel: Dict[int, ViewTopic] = {}
+        self._watchers: Dict[int, set] = {}   # channel id -> subscribed client ids
         self._lock = threading.Lock()
 
     def __contains__(self, topic: str) -> bool:
@@ -121,6 +123,16 @@ class ChannelBook:
         with self._lock:
             return list(entry.cache)
 
+    def wanted(self) -> set:
+        """The topics at least one client is subscribed to."""
+        with self._lock:
+            return {self._by_channel[c].topic for c, w in self._watchers.items() if w}
+
+    def on_unsubscribe(self, client_id: int, channel_id: int) -> None:
+        """A client unsubscribed, or went (the server then unsubscribes it from all)."""
+        with self._lock:
+            self._watchers.get(channel_id, set()).discard(client_id)
+
     def on_subscribe(self, client_id: int, channel_id: int) -> int:
         """A client subscribed to a channel: send it the latched messages, to it alone.
 
@@ -130,6 +142,10 @@ class ChannelBook:
         test/test_view_core.py check it with the pinned SDK). Returns how many were sent.
         """
         entry = self._by_channel.get(channel_id)
+        if entry is None:
+            return 0
+        with self._lock:
+            self._watchers.setdefault(channel_id, set()).add(client_id)
         messages = self.latched_messages(channel_id)
         for data, log_time in messages:
             entry.channel.log(data, log_time=log_time, sink_id=client_id)
@@ -198,6 +214,9 @@ class ViewListener(ServerListener):
 
     def on_subscribe(self, client, channel) -> None:
         self.book.on_subscribe(client.id, channel.id)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self.book.on_unsubscribe(client.id, channel.id)
 
     def on_client_advertise(self, client, channel) -> None:
         if self.publish is not None:

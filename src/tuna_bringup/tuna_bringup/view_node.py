@@ -16,6 +16,10 @@ would be one executor callback per step: simulated time is the newest /clock sam
 (0 before the first), as a use_sim_time clock reads. Log time is the ROS time at the take,
 so within one poll period of the receipt.
 
+A stream is received only while a client is subscribed to its channel (subscribed at the
+next poll, released likewise); latched topics and /clock always are, for late joiners and
+for the time. So a view nobody watches costs the graph next to nothing.
+
 Read-only by default; the parameters ``client_publish`` and ``parameters`` grant the
 capabilities of view_core.CAPABILITIES (docs/view.md).
 """
@@ -45,6 +49,7 @@ from .view_core import (CAPABILITIES, ChannelBook, MESSAGE_ENCODING, ParameterHo
                         publisher_latched, PublishHooks, start_server, subscription_policy)
 
 CLOCK = '/clock'
+DATA_NODE = 'view_data'    # the unspun node that holds the subscriptions
 STREAM_DEPTH = 100         # best-effort streams: what a late poll still finds, at most
 LATCHED_DEPTH_MAX = 100    # at most this many latched messages kept per topic
 PARAMETER_TIMEOUT_S = 2.0  # a node that does not answer within this is left out
@@ -86,11 +91,13 @@ class View(Node):
                             'how often the received messages are sent on to the clients',
                             1.0, 1000.0, unit='Hz', read_only=True)
         self._exclude = re.compile(exclude)
-        self._subs: Dict[str, object] = {}
+        self._subs: Dict[str, object] = {}     # topic -> subscription now held
+        self._specs: Dict[str, Tuple] = {}     # topic -> (type, QoS, always held)
         self._clock_ns: Optional[int] = None   # the newest /clock sample
+        self._cpu_at_clock: Optional[float] = None
         self._send_time = send_time
         # Not spun: its subscriptions are emptied by _poll (no global remaps: its own name).
-        self._data = Node('view_data', namespace=self.get_namespace(), context=self.context,
+        self._data = Node(DATA_NODE, namespace=self.get_namespace(), context=self.context,
                           use_global_arguments=False, enable_rosout=False,
                           start_parameter_services=False)
         self._failed = set()
@@ -146,11 +153,23 @@ class View(Node):
                              reliability=(ReliabilityPolicy.RELIABLE if reliable
                                           else ReliabilityPolicy.BEST_EFFORT))
         self.book.add(topic, type_name, definition, latched, depth)
-        sub = self._data.create_subscription(msg_type, topic, lambda data: None, profile,
-                                             raw=True)
-        # /clock first: each poll's messages get the newest ROS time.
-        self._subs = {topic: sub, **self._subs} if topic == CLOCK else {**self._subs, topic: sub}
+        self._specs[topic] = (msg_type, profile, latched or topic == CLOCK)
+        self._hold(topic, self._specs[topic][2])
         self.get_logger().debug(f'showing {topic} [{type_name}]')
+
+    def _hold(self, topic: str, wanted: bool) -> None:
+        """Subscribe to ``topic`` or release it."""
+        held = self._subs.get(topic)
+        if wanted and held is None:
+            msg_type, profile, _ = self._specs[topic]
+            sub = self._data.create_subscription(msg_type, topic, lambda data: None, profile,
+                                                 raw=True)
+            # /clock first: each poll's messages get the newest ROS time.
+            self._subs = ({topic: sub, **self._subs} if topic == CLOCK
+                          else {**self._subs, topic: sub})
+        elif not wanted and held is not None:
+            del self._subs[topic]
+            self._data.destroy_subscription(held)
 
     def ros_time_ns(self) -> int:
         if self._sim_time:
@@ -158,6 +177,9 @@ class View(Node):
         return self.get_clock().now().nanoseconds
 
     def _poll(self) -> None:
+        watched = self.book.wanted()
+        for topic, (_, _, always) in self._specs.items():
+            self._hold(topic, always or topic in watched)
         now = None
         for topic, sub in self._subs.items():
             with sub.handle:
@@ -167,6 +189,8 @@ class View(Node):
                         break
                     if topic == CLOCK:
                         self._clock_ns = stamp_from_cdr(taken[0])
+                        if self._cpu_at_clock is None:
+                            self._cpu_at_clock = time.process_time()
                     if now is None or topic == CLOCK:
                         now = self.ros_time_ns()
                     self.book.forward(topic, taken[0], now)
@@ -181,8 +205,11 @@ class View(Node):
         self._data.destroy_node()
         total = sum(self.book.get(t).count for t in self.book.topics())
         # stderr, not the logger: rosout is gone with the context by now.
-        print(f'view: {total} messages on {len(self._subs)} topics, '
-              f'{time.process_time():.2f} s CPU', file=sys.stderr)
+        cpu = time.process_time()
+        since = f' ({cpu - self._cpu_at_clock:.2f} s since the first /clock)' \
+            if self._cpu_at_clock is not None else ''
+        print(f'view: {total} messages on {len(self._subs)} topics, {cpu:.2f} s CPU{since}',
+              file=sys.stderr)
 
 
 class _ClientPublishing(PublishHooks):
@@ -251,7 +278,7 @@ class _GraphParameters(ParameterHooks):
         # Executor thread: the service clients are created here, used from the server's.
         for name, ns in self.node.get_node_names_and_namespaces():
             fqn = ns.rstrip('/') + '/' + name
-            if fqn not in self._clients:
+            if fqn not in self._clients and name != DATA_NODE:  # it has no parameters
                 with self._lock:
                     self._clients[fqn] = tuple(self.node.create_client(srv, f'{fqn}/{op}')
                                                for srv, op in (
