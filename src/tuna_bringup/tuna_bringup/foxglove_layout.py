@@ -66,6 +66,9 @@ def panels(ns: str = names.DEFAULT_NAMESPACE, n_joints: int = names.N_JOINTS_DEF
                 visible=True, control_mode='transforms', display_mode='auto'),
             # The head's trail and the caption (visualization_msgs/MarkerArray).
             t(names.MARKERS): fl.BaseRendererRosMarkerTopicSettings(visible=True),
+            # The body's meshes as frame-locked markers: drawn from TF alone, even where the
+            # URDF's package:// meshes cannot be resolved (a recording opened elsewhere).
+            t(names.BODY_MARKERS): fl.BaseRendererRosMarkerTopicSettings(visible=True),
         }), 'fish (odom)')}
     for i in range(1, n_joints + 1):
         c = COLOURS[(i - 1) % len(COLOURS)]
