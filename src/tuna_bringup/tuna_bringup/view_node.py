@@ -93,6 +93,7 @@ class View(Node):
         self._exclude = re.compile(exclude)
         self._subs: Dict[str, object] = {}     # topic -> subscription now held
         self._specs: Dict[str, Tuple] = {}     # topic -> (type, QoS, always held)
+        self._pub_counts: Dict[str, int] = {}  # topic -> publishers seen at the last scan
         self._clock_ns: Optional[int] = None   # the newest /clock sample
         self._cpu_at_clock: Optional[float] = None
         self._send_time = send_time
@@ -115,19 +116,27 @@ class View(Node):
         self._discover()
 
     def _discover(self) -> None:
+        # Cheap once the graph is up: a known stream costs nothing, a latched topic a count.
         for topic, types in self.get_topic_names_and_types():
             if topic in self._failed or self._exclude.search(topic):
                 continue
+            entry = self.book.get(topic)
+            if entry is not None and not entry.latched:
+                continue
+            if entry is not None:
+                count = self.count_publishers(topic)
+                if count == self._pub_counts.get(topic):
+                    continue
+                self._pub_counts[topic] = count
             pubs = self.get_publishers_info_by_topic(topic)
             if not pubs:
                 continue  # QoS is known once a publisher is
             offered = [p.qos_profile for p in pubs]
-            entry = self.book.get(topic)
             if entry is not None:
-                if entry.latched:
-                    self.book.set_depth(topic, self._latched_depth(offered))
-                continue
-            self._add_topic(topic, types[0], offered)
+                self.book.set_depth(topic, self._latched_depth(offered))
+            else:
+                self._pub_counts[topic] = len(pubs)
+                self._add_topic(topic, types[0], offered)
         if self._params is not None:
             self._params.discover()
 
