@@ -275,8 +275,7 @@ def test_compiled_substeps_match_the_numpy_path():
     """cpg_kernel's RK4 (numba) against the numpy right-hand side over frequency, lag,
     amplitude and offset steps: the same references to 1e-12."""
     from tuna_cpg import cpg_kernel
-    if not cpg_kernel.AVAILABLE:
-        pytest.skip('numba not installed')
+    assert cpg_kernel.AVAILABLE, 'numba is pinned in requirements.txt: the kernel must load'
     runs = []
     for compiled in (False, True):
         c = Cpg(CpgConfig(n_joints=4, compiled=compiled))

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-rclpy = pytest.importorskip('rclpy')
+import rclpy  # noqa: E402 (a missing rclpy is a failure, not a skip)
 from rclpy.node import Node  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

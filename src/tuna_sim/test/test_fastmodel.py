@@ -9,10 +9,13 @@ from tuna_sim.model import ChainModel
 from tuna_sim.params import DisturbanceParams, FishParams, PivotParams
 from tuna_sim.simulator import FishSimulator
 
-pytestmark = pytest.mark.skipif(not fastmodel.AVAILABLE, reason='numba not installed')
-
 DIST = DisturbanceParams(offset_torque=(0.01, -0.02, 0.03), extra_viscous=0.003,
                          extra_coulomb=(0.0, 0.01, 0.002), heating=True, speedup=10.0)
+
+
+def test_the_kernel_is_available() -> None:
+    # numba is pinned: a kernel that fails to load must fail here, not skip the comparisons.
+    assert fastmodel.AVAILABLE
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:

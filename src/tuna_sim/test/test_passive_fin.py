@@ -9,7 +9,7 @@ the fin as a parameter in test_kane.py, test_fastmodel.py and test_conservation.
 import numpy as np
 import pytest
 
-from tuna_sim import fastmodel, sweep
+from tuna_sim import sweep
 from tuna_sim.joints import held_prescription, travelling_wave
 from tuna_sim.model import ChainModel
 from tuna_sim.params import BodyParams, DisturbanceParams, FishParams, PivotParams
@@ -21,7 +21,6 @@ FIG17_AMPS = [0.26, 0.26, 0.12]
 PASSIVE = FishParams().with_fin_joint('passive')
 DIST = DisturbanceParams(offset_torque=(0.01, -0.02, 0.03), extra_viscous=0.003,
                          heating=True, speedup=10.0)
-needs_numba = pytest.mark.skipif(not fastmodel.AVAILABLE, reason='numba not installed')
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -81,7 +80,6 @@ def test_ideal_partition_solves_free_rows_with_prescribed_joints(env: str) -> No
             assert np.max(np.abs(resid[3:6])) < 1e-9 * np.max(np.abs(force))
 
 
-@needs_numba
 def test_passive_fin_kernel_trajectory_matches_numpy() -> None:
     a = FishSimulator(PASSIVE, joints='em', kernel=False)
     b = FishSimulator(PASSIVE, joints='em', kernel=True)
