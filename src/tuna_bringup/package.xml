@@ -22,6 +22,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- From PyPI, with no rosdep key (pinned in requirements.txt): mcap,
+       mcap-ros2-support, foxglove-sdk, websockets, pillow; tests: rosbags. -->
+  
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -23,6 +23,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
 
+  <exec_depend>tuna_cpg</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-sympy</exec_depend>
+  
   <test_depend>python3-pytest</test_depend>
 
   <export>
