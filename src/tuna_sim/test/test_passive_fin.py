@@ -14,7 +14,7 @@ from tuna_sim.joints import held_prescription, travelling_wave
 from tuna_sim.model import ChainModel
 from tuna_sim.params import BodyParams, DisturbanceParams, FishParams, PivotParams
 from tuna_sim.simulator import FishSimulator
-from test_air_pivot import pivot_periods
+from test_air_pivot import PIVOT_TOL, pivot_periods
 from test_fastmodel import random_state
 
 FIG17_AMPS = [0.26, 0.26, 0.12]
@@ -135,7 +135,7 @@ def test_passive_fin_on_the_air_pivot(joints: str) -> None:
     for err in pivot_periods(sim, gait, joints == 'em', 200):
         pivot_err = max(pivot_err, err)
         fins.append(sim.fin_angle())
-    assert pivot_err < 1e-12
+    assert pivot_err < PIVOT_TOL
     assert sim.read_sensors().joint_angles.shape == (3,)
     assert np.all(np.isfinite(sim.state()[1]))
     print('\nair-pivot %s joints, passive fin: fin swing +-%.3f rad'
