@@ -140,12 +140,13 @@ def test_swing_identification_reproduces_the_stored_prior_at_1_hz() -> None:
     assert np.all(np.diag(jac) > 0.9)
 
 
-def test_air_pivot_prior_holds_the_gait_sooner_than_the_water_prior():
+def test_the_stack_picks_the_air_pivot_prior_which_holds_the_gait():
     """In air on the pivot the joints carry no fluid load: the stack picks the corrector prior
     identified there (tuna_cpg.swing_prior.priors; the launcher sets the cpg node's
-    correction_prior_env from sim.env), which holds the 3 Hz gait within 12 s. (With the
-    joint calibrated to Table III the water prior does about as well there: 0.4 % against
-    0.4 %.)"""
+    correction_prior_env from sim.env), which holds the 3 Hz gait at 8-12 s. It does not beat
+    the water prior any more: with the joint calibrated to Table III both hold amplitudes to
+    0.4 % and lags to 0.0007-0.0008 pi (measured), so this checks the choice and the level,
+    not an ordering."""
     from tuna_cpg.swing_prior import priors
     from tuna_sim.stack import ControlStack
     cmd = bm.GaitCommand(3.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))
@@ -160,5 +161,5 @@ def test_air_pivot_prior_holds_the_gait_sooner_than_the_water_prior():
     water = worst(ControlStack.default_corrector(3, 'water'))
     print('\nair pivot, 8-12 s: air prior amplitude %.3f lag %.4f pi; water prior %.3f %.4f pi'
           % (air + water))
-    assert air[0] < 0.03 and air[1] < 0.02
+    assert air[0] < 0.015 and air[1] < 0.005       # measured 0.004 and 0.0007 pi
     assert ControlStack.default_corrector(3, 'air-pivot').config.prior is priors('air-pivot')[0]
