@@ -247,14 +247,17 @@ def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):
     got = _mcap_by_topic(str(out))
     assert set(got) >= {'/tuna/odom', '/clock'}
     assert not any(t.startswith('/tuna/joint') for t in got)
-    # Exactly the recorded odometry whose log time lies in [first + 1 s, first + 2 s], in order
-    # (about 1 s of 100 Hz), and /clock generated from the recorded time.
-    from tuna_bringup.bagfile import RecordingReader
-    reader = RecordingReader(run_dir)
-    first = reader.scan().start_ns
-    window = [m.data for m in RecordingReader(run_dir).messages(
-        ['/tuna/odom'], first + 1_000_000_000, first + 2_000_000_000)]
-    assert 80 <= len(window) <= 130
+    # Exactly the recorded odometry whose log time lies in [first + 1 s, first + 2 s], in order,
+    # selected here with mcap's own reader (not the replay's), and /clock generated from the
+    # recorded time.
+    with open(os.path.join(run_dir, 'base.mcap'), 'rb') as f:
+        reader = make_reader(f)
+        first = reader.get_summary().statistics.message_start_time
+        window = [bytes(m.data) for _, ch, m in reader.iter_messages(
+            topics=['/tuna/odom'], start_time=first + 1_000_000_000,
+            end_time=first + 2_000_000_001)]
+    # 1 s of steps at 100 Hz: 100 or 101 of them, as the window's ends fall on step times.
+    assert 100 <= len(window) <= 101
     assert got['/tuna/odom'] == window
     assert len(got['/clock']) >= 90
 
