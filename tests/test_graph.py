@@ -253,9 +253,8 @@ def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):
     with open(os.path.join(run_dir, 'base.mcap'), 'rb') as f:
         reader = make_reader(f)
         first = reader.get_summary().statistics.message_start_time
-        window = [bytes(m.data) for _, ch, m in reader.iter_messages(
-            topics=['/tuna/odom'], start_time=first + 1_000_000_000,
-            end_time=first + 2_000_000_001)]
+        window = [bytes(m.data) for _, ch, m in reader.iter_messages(topics=['/tuna/odom'])
+                  if first + 1_000_000_000 <= m.log_time <= first + 2_000_000_000]
     # 1 s of steps at 100 Hz: 100 or 101 of them, as the window's ends fall on step times.
     assert 100 <= len(window) <= 101
     assert got['/tuna/odom'] == window
