@@ -190,7 +190,11 @@ class HBridgeNode(Node):
     # ------------------------------------------------------------------ link (reader thread)
     def _open(self) -> bool:
         try:
-            ser = serial.Serial(self.port, self.baud, timeout=0.02, write_timeout=0.05)
+            # pyserial raises 'Write timeout' when its timer has run out after os.write, even
+            # if every byte went out: a thread descheduled for 50 ms on a busy host reopened a
+            # healthy link (a CI run). So a write may take as long as the board may be silent.
+            ser = serial.Serial(self.port, self.baud, timeout=0.02,
+                                write_timeout=self.link_timeout)
             ser.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
             self.last_error = f'open {self.port}: {exc}'
