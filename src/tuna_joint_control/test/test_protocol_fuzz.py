@@ -5,7 +5,7 @@ frame embedded in noise is found, in order, unless a false frame (a noise header
 matches by chance, p = 2^-16) swallowed it.
 """
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import example, given, HealthCheck, settings, strategies as st
 from tuna_joint_control import protocol as p
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow],
@@ -83,6 +83,15 @@ def test_valid_frames_in_noise_are_all_found(parts, tail, chunk):
         assert any(a < end and start < b for a, b in false), (sent, [raw for *_, raw in spans])
 
 
+def _occurrences(stream: bytes, f: bytes) -> list:
+    """Start of every occurrence of ``f`` in ``stream``, overlapping ones included."""
+    out, i = [], stream.find(f)
+    while i >= 0:
+        out.append(i)
+        i = stream.find(f, i + 1)
+    return out
+
+
 @st.composite
 def mutated(draw):
     frames = [p.encode(draw(messages), draw(st.integers(0, 65535)))
@@ -102,8 +111,16 @@ def mutated(draw):
     return frames, bytes(stream)
 
 
+# A CI run's case: a deletion left the third frame's last CRC byte as the fourth's header.
+_SHARED = [b'\xa5Z\x01\x04\x05\x00\x00\x00\x00\x00\x00\x00-Z',
+           b'\xa5Z\x01\x07\x05\x00\x00\x7f{\xef*\x18h\xa5',
+           b'\xa5Z\x01\x04\x05\x01\x00\x00\x00\x00\x00\x00L\xe2']
+
+
 @settings(max_examples=5000, **SETTINGS)
 @given(mutated(), st.integers(1, 64))
+@example(case=([_SHARED[0], _SHARED[0], _SHARED[1], _SHARED[2], _SHARED[0]],
+               _SHARED[0] * 2 + _SHARED[1] + _SHARED[2][1:] + _SHARED[0]), chunk=4)
 def test_mutated_streams_never_raise_nor_pass_a_bad_crc(case, chunk):
     frames, stream = case
     parser = p.FrameParser()
@@ -113,9 +130,15 @@ def test_mutated_streams_never_raise_nor_pass_a_bad_crc(case, chunk):
     # A mutated frame may still be accepted when its CRC happens to match (a 16-bit CRC lets
     # about 1 in 65536 damaged candidates through); a frame whose CRC is wrong never is.
     _check_accepted(got)
-    # Frames that survived untouched and stand alone are found.
+    # Frames that survived untouched and stand alone are found. A frame that shares bytes
+    # with another intact one does not stand alone (e.g. a deletion made one frame's last
+    # CRC byte the next one's header byte: the parser takes the first, the second is cut).
+    intact = [(s, s + len(g)) for g in set(frames) for s in _occurrences(stream, g)]
     for f in frames:
-        if stream.count(f) and f not in [g.raw for g in got]:
+        alone = any(not any(a < s + len(f) and s < b for a, b in intact
+                            if (a, b) != (s, s + len(f)))
+                    for s in _occurrences(stream, f))
+        if alone and f not in [g.raw for g in got]:
             # Only possible if a corrupted frame right before it still waits for bytes.
             rest = parser.feed(bytes(p.MAX_FRAME))
             assert f in [g.raw for g in rest], f
