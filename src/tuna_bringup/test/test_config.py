@@ -51,6 +51,8 @@ def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in()
     # state publisher; odom: recorder, launcher, state publisher.
     assert got == {'start_subscribers_clock': 6, 'start_subscribers_joint_states': 5,
                    'start_subscribers_imu': 1, 'start_subscribers_odom': 3}
+    # Each coil-command reader must have matched its controller too.
+    assert sim.params['start_publishers_inputs'] == 1
     cfg['cpg']['heading_mode'] = 'heading'
     sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     assert sim.params['start_subscribers_imu'] == 2

@@ -65,7 +65,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'bus_voltage': float(s['bus_voltage']), 'timing': s['timing'],
             'control_rate': float(s['control_rate']), 'dt': float(s['dt']),
             'duration': float(cfg['duration']), 'seed': int(cfg['seed']), 'autostart': False,
-            'frame_prefix': prefix,
+            'frame_prefix': prefix, 'start_publishers_inputs': 1,
             **{f'start_subscribers_{SIM_OUTPUTS[k]}': len(subs) for k, (_, subs)
                in expected_graph(cfg).items() if k in SIM_OUTPUTS}}))
     else:

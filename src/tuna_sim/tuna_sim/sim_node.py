@@ -142,6 +142,14 @@ class SimNode(Node):
                          '(the launcher sets the graph it starts)', 0, 64, read_only=True)
             for key, pub in (('clock', self.clock_pub), ('joint_states', self.js_pub),
                              ('imu', self.imu_pub), ('odom', self.odom_pub))}
+        # Likewise the joint inputs' readers: a coil command sent before this reader matched is
+        # lost to it, and step 0 then waits for a resend (a CI run: the recorder had all three
+        # step-0 commands, the simulator none).
+        self.min_input_publishers = declare(
+            self, 'start_publishers_inputs', 0,
+            'publishers each joint input (coil command, or reference with ideal joints) must '
+            'have matched before sim/start succeeds (the launcher sets 1)', 0, 64,
+            read_only=True)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
         self.input_subs = []
         for i in range(1, self.n + 1):
@@ -178,7 +186,8 @@ class SimNode(Node):
             if pub.get_subscription_count() < need:
                 out.append(pub.topic_name)
         for sub in self.input_subs:
-            if sub.get_publisher_count() < self.count_publishers(sub.topic_name):
+            need = max(self.min_input_publishers, self.count_publishers(sub.topic_name))
+            if sub.get_publisher_count() < need:
                 out.append(sub.topic_name)
         return out
 
