@@ -4,12 +4,14 @@ Out-of-range and NaN values are refused by rclpy's range check with a reason; ex
 (e.g. a choice among strings) go through ``add_validator``.
 """
 
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
+
+from .spec import ParamSpec
 
 
 def declare(node: Node, name: str, default, description: str,
@@ -41,6 +43,13 @@ def declare(node: Node, name: str, default, description: str,
         add_validator(node, name,
                       lambda v: None if v in choices else f'must be one of {list(choices)}')
     return value
+
+
+def declare_spec(node: Node, spec: ParamSpec, default: Any = None) -> Any:
+    """Declare the parameter ``spec`` describes (its default, or ``default`` if given: a
+    default that depends on another parameter) and return its value."""
+    return declare(node, spec.name, spec.default if default is None else default,
+                   spec.description, spec.lo, spec.hi, spec.choices, spec.read_only, spec.unit)
 
 
 def add_validator(node: Node, name: str, check: Callable[[object], Optional[str]]) -> None:

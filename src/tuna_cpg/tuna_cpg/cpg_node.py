@@ -21,14 +21,15 @@ from sensor_msgs.msg import Imu
 from tuna_common import diagnostics, names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
-from tuna_common.params import declare
+from tuna_common.params import declare_spec
 from tuna_msgs.msg import GaitCommand as GaitCommandMsg
 from tuna_msgs.msg import JointReference, SwingEstimate
 
 from .cpg import Cpg, CpgConfig, GaitCommand, validate_command
 from .heading import GyroHeading, HeadingController, HeadingControllerConfig
+from .node_params import CPG
 from .swing_corrector import SwingCorrector, SwingCorrectorConfig
-from .swing_prior import ENVIRONMENTS, priors
+from .swing_prior import priors
 
 GAIT_PARAMS = ('frequency', 'phase_lag', 'amplitudes', 'offsets', 'drive_mode')
 
@@ -37,51 +38,30 @@ class CpgNode(Node):
 
     def __init__(self) -> None:
         super().__init__('cpg')
-        n = declare(self, 'n_joints', 3, 'number of joints', 1, 32, read_only=True)
-        self.rate = declare(self, 'rate', 100.0, 'reference rate', 1.0, 1000.0, unit='Hz',
-                            read_only=True)
-        conv = declare(self, 'convergence_time', 0.5,
-                       'settling time of a change of command', 0.01, 10.0, unit='s',
-                       read_only=True)
-        limit = declare(self, 'joint_limit', 0.6, 'joint stop, |offset| + amplitude <= it',
-                        0.01, 1.5, unit='rad', read_only=True)
+        n = declare_spec(self, CPG['n_joints'])
+        self.rate = declare_spec(self, CPG['rate'])
+        conv = declare_spec(self, CPG['convergence_time'])
+        limit = declare_spec(self, CPG['joint_limit'])
         self.cfg = CpgConfig(n_joints=n, convergence_time_s=conv, joint_limit_rad=limit,
                              amplitude_limit_rad=limit)
-        f = declare(self, 'frequency', 3.0, 'swing frequency', 0.0, 8.0, unit='Hz')
-        lag = declare(self, 'phase_lag', 0.3 * math.pi,
-                      'lag of each joint behind the previous one', 0.0, math.pi, unit='rad')
-        amps = declare(self, 'amplitudes', [0.26, 0.26, 0.12][:n] + [0.1] * max(0, n - 3),
-                       'swing amplitude per joint', unit='rad')
-        offs = declare(self, 'offsets', [0.0] * n, 'zero offset per joint', unit='rad')
-        mode = declare(self, 'drive_mode', 'cruise', 'coil drive mode',
-                       choices=names.DRIVE_MODES)
+        f = declare_spec(self, CPG['frequency'])
+        lag = declare_spec(self, CPG['phase_lag'])
+        amps = declare_spec(self, CPG['amplitudes'],
+                            list(CPG['amplitudes'].default)[:n] + [0.1] * max(0, n - 3))
+        offs = declare_spec(self, CPG['offsets'], [0.0] * n)
+        mode = declare_spec(self, CPG['drive_mode'])
         cmd = GaitCommand(f, lag, tuple(amps), tuple(offs), mode)
         reasons = validate_command(cmd, self.cfg)
         if reasons:
             raise ValueError('gait parameters refused: ' + '; '.join(reasons))
         self.cpg = Cpg(self.cfg)
         self.cpg.set_command(cmd)
-        self.correct = declare(self, 'swing_correction', False,
-                               'correct the references from all joints\' swing estimates '
-                               '(with the controllers in closed_loop, swing_loop gait)',
-                               read_only=True)
-        gain = declare(self, 'correction_gain', SwingCorrectorConfig.gain,
-                       'swing corrector: Newton step fraction per update', 0.0, 1.0,
-                       read_only=True)
-        settle = declare(self, 'correction_settle_periods', SwingCorrectorConfig.settle_periods,
-                         'swing corrector: swing periods to wait after a step', 0.0, 20.0,
-                         read_only=True)
-        cmax = declare(self, 'correction_max', SwingCorrectorConfig.max_correction_rad,
-                       'swing corrector: bound on each joint\'s complex correction', 0.0, 1.5,
-                       unit='rad', read_only=True)
-        delay = declare(self, 'estimate_delay', 0.05,
-                        'swing estimates are used this long after their stamp, in stamp '
-                        'order, so the result does not depend on when DDS delivers them',
-                        0.0, 1.0, unit='s', read_only=True)
-        prior_env = declare(self, 'correction_prior_env', 'water',
-                            'swing corrector: the environment its identified prior is for (the '
-                            'joints carry the fluid load in water, none in air on the pivot)',
-                            choices=ENVIRONMENTS, read_only=True)
+        self.correct = declare_spec(self, CPG['swing_correction'])
+        gain = declare_spec(self, CPG['correction_gain'])
+        settle = declare_spec(self, CPG['correction_settle_periods'])
+        cmax = declare_spec(self, CPG['correction_max'])
+        delay = declare_spec(self, CPG['estimate_delay'])
+        prior_env = declare_spec(self, CPG['correction_prior_env'])
         self._estimate_delay_ns = int(round(delay * 1e9))
         self._pending = []  # (stamp ns, joint, message), applied when due
         self._last_ns = None
@@ -90,20 +70,10 @@ class CpgNode(Node):
             n_joints=n, gain=gain, settle_periods=settle, max_correction_rad=cmax,
             prior=jac, correction_prior=corr))
         self._command_corrector()
-        self.heading_mode = declare(self, 'heading_mode', 'off',
-                                    'off, heading (hold heading_target) or yaw_rate (hold '
-                                    'yaw_rate_target): the head gyro closes the loop by biasing '
-                                    'every zero offset', choices=('off', 'heading', 'yaw_rate'),
-                                    read_only=True)
-        self.heading_target = declare(self, 'heading_target', 0.0,
-                                      'heading to hold, relative to the heading at the start '
-                                      '(the gyro gives no absolute heading)', -math.pi, math.pi,
-                                      unit='rad')
-        self.yaw_rate_target = declare(self, 'yaw_rate_target', 0.0, 'yaw rate to hold',
-                                       -2.0, 2.0, unit='rad/s')
-        turn_sign = declare(self, 'turn_sign', HeadingControllerConfig.turn_sign,
-                            'sign of the yaw rate a positive common offset bias produces',
-                            -1.0, 1.0, read_only=True)
+        self.heading_mode = declare_spec(self, CPG['heading_mode'])
+        self.heading_target = declare_spec(self, CPG['heading_target'])
+        self.yaw_rate_target = declare_spec(self, CPG['yaw_rate_target'])
+        turn_sign = declare_spec(self, CPG['turn_sign'])
         if abs(turn_sign) != 1.0:
             raise ValueError('turn_sign must be -1 or +1')
         self.heading = HeadingController(HeadingControllerConfig(turn_sign=turn_sign))

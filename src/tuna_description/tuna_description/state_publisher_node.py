@@ -30,12 +30,13 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from tuna_common import names, qos
 from tuna_common.node_main import run
-from tuna_common.params import declare
+from tuna_common.params import declare_spec
 from tuna_msgs.msg import GaitCommand
-from tuna_sim.params import BodyParams, FIN_JOINTS
+from tuna_sim.params import BodyParams
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .geometry import fish_geometry, FRAME_BASE, FRAME_IMU, segment_mesh
+from .node_params import problems, STATE_PUBLISHER
 from .state import (fin_transform, gait_text, moving_transforms, quaternion_yaw,
                     static_transforms, Trail, Transform, yaw_quaternion)
 from .urdf import BODY_COLOUR, COLOURS, urdf_xml
@@ -48,27 +49,13 @@ class StatePublisher(Node):
 
     def __init__(self) -> None:
         super().__init__('state_publisher')
-        body = BodyParams()
-        n = declare(self, 'n_joints', body.n_joints, 'number of actuated joints', 1, 12,
-                    read_only=True)
-        fin_joint = declare(self, 'fin_joint', body.fin_joint,
-                            'caudal fin: rigid on the last link, or on a passive joint',
-                            choices=FIN_JOINTS, read_only=True)
-        self.prefix = declare(self, 'frame_prefix', '',
-                              "prefix of every frame name ('' or e.g. 'fish2/')",
-                              read_only=True)
-        why = names.frame_prefix_problem(self.prefix)
+        p = {name: declare_spec(self, spec) for name, spec in STATE_PUBLISHER.items()}
+        why = problems(p)
         if why:
-            raise ValueError(why)
-        self.markers_on = declare(self, 'publish_markers', True,
-                                  'publish the trail and caption markers', read_only=True)
-        window = declare(self, 'trail_window', 20.0, 'length of the head trail in time',
-                         0.5, 3600.0, unit='s', read_only=True)
-        spacing = declare(self, 'trail_spacing', 0.05, 'time between trail points',
-                          0.01, 10.0, unit='s', read_only=True)
-        self.marker_period = declare(self, 'marker_period', 0.2,
-                                     'ROS time between marker updates', 0.02, 10.0, unit='s',
-                                     read_only=True)
+            raise ValueError('; '.join(why))
+        n, fin_joint, self.prefix = p['n_joints'], p['fin_joint'], p['frame_prefix']
+        self.markers_on, self.marker_period = p['publish_markers'], p['marker_period']
+        window, spacing = p['trail_window'], p['trail_spacing']
         self.geom = fish_geometry(BodyParams(n_joints=n, fin_joint=fin_joint))
         self.trail = Trail(window, spacing)
         self.speed: Optional[float] = None

@@ -25,12 +25,13 @@ from sensor_msgs.msg import JointState
 from tuna_common import diagnostics, names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
-from tuna_common.params import declare
+from tuna_common.params import declare_spec
 from tuna_cpg.cpg import JointReferenceSample
 from tuna_msgs.msg import CoilCommand, JointReference, SwingEstimate
 
 from .controller import (advance_reference, default_outer_gains, JointControllerConfig,
                          JointControllerCore, ServoGains)
+from .node_params import CONTROLLER
 
 MAX_PENDING = 200  # unmatched stamps kept while waiting for the other input
 
@@ -39,43 +40,20 @@ class JointControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__('joint_controller')
-        self.index = declare(self, 'joint_index', 1, 'joint this controller drives (1 = head)',
-                             1, 32, read_only=True)
-        mode = declare(self, 'mode', 'open_loop',
-                       'open_loop: servo on the CPG reference; closed_loop: FFT + PID on top',
-                       choices=('open_loop', 'closed_loop'), read_only=True)
-        estimator = declare(self, 'estimator', 'fast', 'swing estimator',
-                            choices=('fast', 'paper'), read_only=True)
-        bus = declare(self, 'bus_voltage', 13.5, 'limit of the commanded coil voltage',
-                      0.1, 48.0, unit='V', read_only=True)
-        stale = declare(self, 'stale_timeout', 0.1,
-                        'joint-state age (ROS time) after which the coil is switched off',
-                        0.001, 10.0, unit='s', read_only=True)
-        swing_loop = declare(self, 'swing_loop', 'gait',
-                             'closed_loop swing correction: gait (all joints together in the '
-                             'cpg, swing_correction) or joint (per-joint PI here)',
-                             choices=('gait', 'joint'), read_only=True)
-        self.pairing = declare(self, 'pairing', 'exact',
-                               'exact: same-stamp pairs (lockstep); latest: every joint state '
-                               'with the newest reference (wall time)',
-                               choices=('exact', 'latest'), read_only=True)
-        servo = ServoGains(
-            kp=declare(self, 'servo_kp', ServoGains.kp, 'inner servo: volts per rad of angle '
-                       'error', 0.0, 500.0, unit='V/rad', read_only=True),
-            kd=declare(self, 'servo_kd', ServoGains.kd, 'inner servo: volts per rad/s of '
-                       'velocity error', 0.0, 20.0, unit='V s/rad', read_only=True),
-            ff_velocity=declare(self, 'ff_velocity', ServoGains.ff_velocity,
-                                'feed-forward on the reference velocity (back-EMF)', 0.0, 5.0,
-                                unit='V s/rad', read_only=True),
-            ff_accel=declare(self, 'ff_accel', ServoGains.ff_accel,
-                             'feed-forward on the reference acceleration (inertia)', 0.0, 1.0,
-                             unit='V s^2/rad', read_only=True))
+        c = CONTROLLER
+        self.index = declare_spec(self, c['joint_index'])
+        mode = declare_spec(self, c['mode'])
+        estimator = declare_spec(self, c['estimator'])
+        bus = declare_spec(self, c['bus_voltage'])
+        stale = declare_spec(self, c['stale_timeout'])
+        swing_loop = declare_spec(self, c['swing_loop'])
+        self.pairing = declare_spec(self, c['pairing'])
+        servo = ServoGains(**{k: declare_spec(self, c[name]) for k, name in (
+            ('kp', 'servo_kp'), ('kd', 'servo_kd'), ('ff_velocity', 'ff_velocity'),
+            ('ff_accel', 'ff_accel'))})
         outer = default_outer_gains(estimator, math.inf)
-        outer = replace(outer, kp=declare(
-            self, 'outer_kp', outer.kp, 'amplitude/offset/quadrature PID: proportional gain '
-            '(rad of correction per rad of error)', 0.0, 5.0, read_only=True), ti=declare(
-            self, 'outer_ti', outer.ti, 'amplitude/offset/quadrature PID: integral time',
-            0.001, 1000.0, unit='s', read_only=True))
+        outer = replace(outer, kp=declare_spec(self, c['outer_kp'], outer.kp),
+                        ti=declare_spec(self, c['outer_ti'], outer.ti))
         self.core = JointControllerCore(JointControllerConfig(
             mode=mode, estimator=estimator, swing_loop=swing_loop, bus_voltage=bus,
             stale_timeout_s=stale, servo=servo,

@@ -42,10 +42,11 @@ from std_srvs.srv import Trigger
 from tuna_common import names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
-from tuna_common.params import declare
+from tuna_common.params import declare, declare_spec
 from tuna_msgs.msg import CoilCommand, JointReference
 
-from .params import BodyParams, COMMAND_DELAY_S, FIN_JOINTS, FishParams
+from .node_params import problems as sim_problems, SIM
+from .params import FishParams
 from .simulator import FishSimulator
 
 GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
@@ -64,52 +65,17 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__('sim')
-        self.n = declare(self, 'n_joints', 3, 'number of joints', 3, 3, read_only=True)
-        self.joint_mode = declare(self, 'joints', 'em',
-                                  'em: coil-driven joints; ideal: joints follow the CPG',
-                                  choices=('em', 'ideal'), read_only=True)
-        env = declare(self, 'env', 'water', 'water, or air-pivot (in air on a pivot at the CG)',
-                      choices=('water', 'air-pivot'), read_only=True)
-        self.bus_voltage = declare(self, 'bus_voltage', 13.5, 'H-bridge supply voltage',
-                                   1.0, 48.0, unit='V', read_only=True)
-        self.timing = declare(self, 'timing', 'lockstep', 'lockstep or realtime',
-                              choices=('lockstep', 'realtime'), read_only=True)
-        rate = declare(self, 'control_rate', 100.0, 'rate of steps, states and /clock',
-                       10.0, 1000.0, unit='Hz', read_only=True)
-        dt = declare(self, 'dt', 0.001, 'integration step', 1e-5, 0.01, unit='s',
-                     read_only=True)
-        self.duration = declare(self, 'duration', 0.0,
-                                'simulated time after which the simulator stops; 0: never',
-                                0.0, 1e6, unit='s', read_only=True)
-        seed = declare(self, 'seed', 0, 'seed of the sensor noise', 0, 2 ** 31 - 1,
-                       read_only=True)
-        autostart = declare(self, 'autostart', True,
-                            'start at once (else wait for the sim/start service)',
-                            read_only=True)
-        body = BodyParams()
-        fin_joint = declare(self, 'fin_joint', body.fin_joint,
-                            'caudal fin: rigid on the last link, or passive on a spring-damper '
-                            'joint', choices=FIN_JOINTS, read_only=True)
-        fin_k = declare(self, 'fin_stiffness', body.fin_stiffness,
-                        'passive fin joint torsional stiffness', 0.0, 100.0, unit='N m/rad',
-                        read_only=True)
-        fin_c = declare(self, 'fin_damping', body.fin_damping,
-                        'passive fin joint viscous damping', 0.0, 1.0, unit='N m s/rad',
-                        read_only=True)
-        self.prefix = declare(self, 'frame_prefix', '',
-                              "prefix of the frame ids ('' or e.g. 'fish2/')", read_only=True)
-        if names.frame_prefix_problem(self.prefix):
-            raise ValueError(names.frame_prefix_problem(self.prefix))
-        self.delay = declare(self, 'command_delay', COMMAND_DELAY_S,
-                             'latency from the joint sample to the coil command taking effect',
-                             0.0, 0.1, unit='s', read_only=True)
+        p = {name: declare_spec(self, spec) for name, spec in SIM.items()}
+        why = sim_problems(p)
+        if why:
+            raise ValueError('; '.join(why))
+        self.n, self.joint_mode, env = p['n_joints'], p['joints'], p['env']
+        self.bus_voltage, self.timing = p['bus_voltage'], p['timing']
+        self.duration, self.prefix = p['duration'], p['frame_prefix']
+        self.delay = p['command_delay']
+        rate, dt, seed, autostart = p['control_rate'], p['dt'], p['seed'], p['autostart']
+        fin_joint, fin_k, fin_c = p['fin_joint'], p['fin_stiffness'], p['fin_damping']
         self.period_ns = int(round(1e9 / rate))
-        steps = self.period_ns * 1e-9 / dt
-        if abs(steps - round(steps)) > 1e-6:
-            raise ValueError('dt must divide the control period 1/control_rate')
-        delay_steps = self.delay / dt
-        if abs(delay_steps - round(delay_steps)) > 1e-6 or self.delay > self.period_ns * 1e-9:
-            raise ValueError('command_delay must be a multiple of dt within one control period')
         base = FishParams()
         params = dataclasses.replace(
             base, joint=dataclasses.replace(base.joint, v_bus=float(self.bus_voltage)))
