@@ -220,13 +220,24 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_recording(runs_dir):
     assert left.stdout == b'', 'nodes left running after Ctrl-C'
 
 
-def test_two_lockstep_runs_with_the_same_seed_record_the_same_bytes(default_run, runs_dir):
-    tuna('run', '--duration', 3, '--name', 'again', '--runs-dir', runs_dir,
-         '--domain-id', next_domain(), '--no-status')
+# Runs compared with the default one: a lost first sample showed in about one run in five
+# before the streams were transient local (issue 13 item 7); bench/bench_lockstep_start.py
+# runs twenty.
+REPEATS = 3
+
+
+def test_lockstep_runs_with_the_same_seed_record_the_same_bytes(default_run, runs_dir):
     first = _mcap_by_topic(os.path.join(default_run[1], 'base.mcap'))
-    second = _mcap_by_topic(os.path.join(runs_dir, 'again', 'again.mcap'))
-    for topic in GRAPH_TOPICS:
-        assert first[topic] == second[topic], f'{topic} differs between two lockstep runs'
+    for k in range(REPEATS):
+        name = f'again{k}'
+        tuna('run', '--duration', 3, '--name', name, '--runs-dir', runs_dir,
+             '--domain-id', next_domain(), '--no-status')
+        second = _mcap_by_topic(os.path.join(runs_dir, name, f'{name}.mcap'))
+        for topic in GRAPH_TOPICS:
+            assert first[topic] == second[topic], f'{topic} differs in run {k + 2}'
+        # No step waited for an answer: nothing was lost on the way.
+        sim_log = open(os.path.join(runs_dir, name, 'logs', 'sim.log')).read()
+        assert 'unanswered' not in sim_log, sim_log[-2000:]
 
 
 def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):

@@ -38,8 +38,9 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from tuna_common import qos
+from tuna_common.names import is_stream
 from tuna_common.node_main import run
 from tuna_common.params import declare
 
@@ -55,8 +56,10 @@ LATCHED_DEPTH_MAX = 100    # at most this many latched messages kept per topic
 PARAMETER_TIMEOUT_S = 2.0  # a node that does not answer within this is left out
 
 
-def _is_latched(profile) -> bool:
-    return profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+def _is_latched(topic: str, profile) -> bool:
+    # The graph's streams are transient local too (qos.STREAM), but not latched.
+    return (profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            and not is_stream(topic))
 
 
 class View(Node):
@@ -133,7 +136,7 @@ class View(Node):
                 continue  # QoS is known once a publisher is
             offered = [p.qos_profile for p in pubs]
             if entry is not None:
-                self.book.set_depth(topic, self._latched_depth(offered))
+                self.book.set_depth(topic, self._latched_depth(topic, offered))
             else:
                 self._pub_counts[topic] = len(pubs)
                 self._add_topic(topic, types[0], offered)
@@ -141,9 +144,10 @@ class View(Node):
             self._params.discover()
 
     @staticmethod
-    def _latched_depth(offered) -> int:
+    def _latched_depth(topic: str, offered) -> int:
         # What a transient-local subscriber gets on joining: each publisher's history.
-        return min(LATCHED_DEPTH_MAX, sum(max(1, p.depth) for p in offered if _is_latched(p)))
+        return min(LATCHED_DEPTH_MAX,
+                   sum(max(1, p.depth) for p in offered if _is_latched(topic, p)))
 
     def _add_topic(self, topic: str, type_name: str, offered) -> None:
         try:
@@ -155,10 +159,11 @@ class View(Node):
             return
         reliable, latched = subscription_policy(
             [p.reliability == ReliabilityPolicy.RELIABLE for p in offered],
-            [_is_latched(p) for p in offered])
-        base = qos.LATCHED if latched else qos.STREAM
-        depth = self._latched_depth(offered) if latched else STREAM_DEPTH
-        profile = QoSProfile(history=base.history, depth=depth, durability=base.durability,
+            [_is_latched(topic, p) for p in offered])
+        depth = self._latched_depth(topic, offered) if latched else STREAM_DEPTH
+        profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                         else DurabilityPolicy.VOLATILE),
                              reliability=(ReliabilityPolicy.RELIABLE if reliable
                                           else ReliabilityPolicy.BEST_EFFORT))
         self.book.add(topic, type_name, definition, latched, depth)
@@ -268,7 +273,7 @@ class _ClientPublishing(PublishHooks):
             log.warning(f'client {key[0]}: {topic} [{schema_name}] refused: {exc}')
             return
         subs = self.node.get_subscriptions_info_by_topic(topic)
-        latched = publisher_latched([_is_latched(s.qos_profile) for s in subs])
+        latched = publisher_latched([_is_latched(topic, s.qos_profile) for s in subs])
         self._pubs[key] = self.node.create_publisher(
             msg_type, topic, qos.LATCHED if latched else qos.STREAM)
         log.info(f'client {key[0]} publishes {topic} [{schema_name}]')

@@ -27,6 +27,18 @@ FRAME_IMU = 'imu_link'
 FIN_JOINT = 'caudal_fin_joint'
 
 
+# The last name of every stream topic (tuna_common.qos.STREAM), under any namespace.
+STREAM_BASENAMES = frozenset({JOINT_STATES, IMU, ODOM, FIN_STATE, CLOCK.lstrip('/'),
+                              'reference', 'coil_command', 'swing_estimate'})
+
+
+def is_stream(topic: str) -> bool:
+    """Whether ``topic`` carries one of the graph's streams (transient local, but not latched:
+    a late reader wants what comes, not a backlog). DDS discovery does not carry a writer's
+    history depth, so the name is what tells a stream from a latched topic."""
+    return topic.rstrip('/').rsplit('/', 1)[-1] in STREAM_BASENAMES
+
+
 def frame_prefix(namespace: str) -> str:
     """TF frame prefix of the fish in ``namespace``: none in the default namespace (frames
     as REP-105 names them), '<ns>/' in any other, so fish side by side share one TF tree."""

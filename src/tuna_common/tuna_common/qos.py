@@ -1,23 +1,30 @@
 """The QoS profiles of the tuna graph, one per kind of data, named once.
 
 Lockstep simulation needs every sample of the control loop (a lost joint state would stall the
-step), so streams are reliable with a short history rather than best-effort sensor QoS.
+step), so streams are reliable with a short history rather than best-effort sensor QoS, and
+transient local: DDS matches the two ends of a link independently, and a volatile writer does
+not hand a reader it matched late what it wrote before. Transient local makes the writer keep
+its history for such a reader, so the first step of a run reaches every node whichever end
+matched first (nothing else in the loop is published before its answer arrives). Subscribers
+of a stream must therefore be offered transient local; a latched topic is told from a stream by
+its name (tuna_common.names.is_stream), since DDS discovery does not carry the history depth.
 """
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-# Periodic control-loop data: joint states, references, coil commands, IMU, odometry, /clock.
+# Periodic control-loop data: joint states, references, coil commands, swing estimates, IMU,
+# odometry, /clock.
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                     reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 # Commands whose latest value matters to late joiners: the gait command.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-# Slow status: swing estimates, /diagnostics.
+# Slow status: /diagnostics, markers.
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
