@@ -89,7 +89,7 @@ class CpgNode(Node):
         if self.correct:
             for i in range(1, n + 1):
                 self.create_subscription(SwingEstimate, names.swing_estimate(i),
-                                         self._on_estimate, qos.STATUS)
+                                         self._on_estimate, qos.STREAM)
         if self.heading_mode != 'off':
             self.create_subscription(Imu, names.IMU, self._on_imu, qos.STREAM)
         self._last_msgs = []

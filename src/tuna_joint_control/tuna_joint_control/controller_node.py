@@ -71,7 +71,7 @@ class JointControllerNode(Node):
         self.cmd_pub = self.create_publisher(CoilCommand, names.coil_command(self.index),
                                              qos.STREAM)
         self.est_pub = self.create_publisher(SwingEstimate, names.swing_estimate(self.index),
-                                             qos.STATUS)
+                                             qos.STREAM)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_state, qos.STREAM)
         self.create_subscription(JointReference, names.joint_reference(self.index),

@@ -50,15 +50,11 @@ from .params import FishParams
 from .simulator import FishSimulator
 
 GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
-# Lockstep: a step still unanswered after this much wall time is published again, identically.
-# A sample can be lost while DDS endpoints are still matching; the others answer duplicates
-# with their cached answer, so a resend never changes a result, but it does put duplicates in
-# the recording. Long enough that a slow answer is not taken for a lost one: on a loaded
-# machine a clean-clone CI run took 0.26 s to answer the first step (the limit was 0.25 s),
-# and another over 1 s (the first callbacks of every node pay one-off costs), so the first
-# step waits longer.
-RESEND_AFTER_S = 1.0
-FIRST_RESEND_AFTER_S = 5.0
+# Lockstep: a step still unanswered after this much wall time is reported (with the joints that
+# have not answered). Nothing is published again: the streams are transient local
+# (tuna_common.qos), so a reader that matched late still gets the step, and a resend would
+# only put duplicates in the recording.
+STALL_REPORT_S = 2.0
 
 
 class SimNode(Node):
@@ -132,8 +128,7 @@ class SimNode(Node):
         if self.timing == 'realtime':
             self.create_timer(self.period_ns * 1e-9, self._on_realtime_tick, clock=wall)
         else:
-            self.create_timer(RESEND_AFTER_S / 2, self._resend_if_stalled, clock=wall)
-        self._sent = []
+            self.create_timer(STALL_REPORT_S / 2, self._report_stall, clock=wall)
         self._sent_wall = 0.0
         self.create_timer(1.0, self._publish_status, clock=wall)
         if autostart:
@@ -258,17 +253,17 @@ class SimNode(Node):
 
         return f
 
-    def _resend_if_stalled(self) -> None:
-        if not self.running or self.finished or not self._sent:
+    def _report_stall(self) -> None:
+        if not self.running or self.finished:
             return
-        limit = FIRST_RESEND_AFTER_S if self.k == 0 else RESEND_AFTER_S
-        if time.monotonic() - self._sent_wall < limit:
+        if time.monotonic() - self._sent_wall < STALL_REPORT_S:
             return
-        self.get_logger().warn(f'step {self.k} unanswered: publishing it again',
-                               throttle_duration_sec=2.0)
-        for pub, msg in self._sent:
-            pub.publish(msg)
-        self._sent_wall = time.monotonic()
+        got = self.inputs.get(self._t_ns(), {})
+        missing = [self.names[j - 1] for j in range(1, self.n + 1) if j not in got]
+        self.get_logger().warn(
+            f'step {self.k} (t = {self._t_ns() / 1e9} s) unanswered for '
+            f'{time.monotonic() - self._sent_wall:.1f} s: waiting for {", ".join(missing)}',
+            throttle_duration_sec=5.0)
 
     def _publish_state(self) -> None:
         t_ns = self._t_ns()
@@ -303,8 +298,6 @@ class SimNode(Node):
         od.twist.twist.linear.x, od.twist.twist.linear.y = vx, vy
         od.twist.twist.angular.z = wz
         self.odom_pub.publish(od)
-        self._sent = [(self.clock_pub, c), (self.js_pub, js), (self.imu_pub, imu),
-                      (self.odom_pub, od)]
         if self.fin_pub is not None:
             fin = JointState()
             fin.header.stamp = c.clock
@@ -312,7 +305,6 @@ class SimNode(Node):
             fin.position = [float(self.sim.fin_angle())]
             fin.velocity = [float(self.sim.fin_velocity())]
             self.fin_pub.publish(fin)
-            self._sent.append((self.fin_pub, fin))
         self._sent_wall = time.monotonic()
 
     def _publish_status(self) -> None:
