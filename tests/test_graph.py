@@ -233,8 +233,11 @@ def test_lockstep_runs_with_the_same_seed_record_the_same_bytes(default_run, run
         tuna('run', '--duration', 3, '--name', name, '--runs-dir', runs_dir,
              '--domain-id', next_domain(), '--no-status')
         second = _mcap_by_topic(os.path.join(runs_dir, name, f'{name}.mcap'))
-        for topic in GRAPH_TOPICS:
+        assert set(first) == set(second)
+        # Every topic, /tf and markers too; only the two that carry wall times are not.
+        for topic in set(first) - {'/diagnostics', '/rosout'}:
             assert first[topic] == second[topic], f'{topic} differs in run {k + 2}'
+        assert set(GRAPH_TOPICS) <= set(first)
         # No step waited for an answer: nothing was lost on the way.
         sim_log = open(os.path.join(runs_dir, name, 'logs', 'sim.log')).read()
         assert 'unanswered' not in sim_log, sim_log[-2000:]

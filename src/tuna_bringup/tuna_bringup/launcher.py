@@ -75,7 +75,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             'max_voltage': min(float(s['bus_voltage']), 32.767)}))
     nodes.append(NodeSpec('state_publisher', 'tuna_description', 'state_publisher', dict(
         sim_time, n_joints=n, fin_joint=s.get('fin_joint', 'rigid'),
-        frame_prefix=prefix)))
+        frame_prefix=prefix, odometry=cfg['backend'] == 'sim')))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']),
@@ -270,10 +270,12 @@ class Run:
             node.create_subscription(Odometry, names.ODOM, on_odom, qos.STREAM)
             node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.STATUS)
             start = node.create_client(Trigger, 'sim/start')
-            ready = node.create_client(Trigger, 'recorder/ready')
+            ready = [node.create_client(Trigger, f'{name}/ready')
+                     for name in ('recorder', 'state_publisher')]
 
             self._wait_for_graph(node, rclpy)
-            self._wait_for_recorder(node, rclpy, ready)
+            for client in ready:
+                self._wait_until_ready(node, rclpy, client)
             if self.cfg['backend'] == 'hbridge':
                 self._wait_for_link(node, rclpy)
             else:
@@ -325,11 +327,14 @@ class Run:
         raise RunFailed(f'the graph did not come up within {WAIT_GRAPH_S} s; missing: '
                         + ', '.join(missing[:8]) + (' ...' if len(missing) > 8 else ''))
 
-    def _wait_for_recorder(self, node, rclpy, ready) -> None:
-        """Until the recorder has matched every publisher: what is published before that is
-        missing from the recording (and two lockstep runs would not record the same)."""
+    def _wait_until_ready(self, node, rclpy, ready) -> None:
+        """Until a node's ready service answers success: the recorder once it has matched
+        every publisher (what is published before is missing from the recording), the state
+        publisher once it has the gait command (for its first caption). Else two lockstep
+        runs would not record the same."""
+        who = ready.srv_name.rsplit('/', 2)[-2]
         if not ready.wait_for_service(timeout_sec=10.0):
-            raise RunFailed('the recorder offers no ready service')
+            raise RunFailed(f'the {who} offers no ready service')
         deadline = time.monotonic() + 20.0
         while True:
             fut = ready.call_async(ready.srv_type.Request())
@@ -338,7 +343,7 @@ class Run:
                 return
             why = fut.result().message if fut.done() else 'no answer'
             if time.monotonic() > deadline:
-                raise RunFailed('the recorder is not ready: ' + why)
+                raise RunFailed(f'the {who} is not ready: ' + why)
             self.check_processes()
             time.sleep(0.05)
 

@@ -174,3 +174,40 @@ def test_trail_keeps_a_window_of_spaced_points() -> None:
     assert len(tr.points) == 1
     with pytest.raises(ValueError):
         Trail(window=1.0, spacing=2.0)
+
+
+def test_stamp_groups_release_each_stamp_once_whatever_the_arrival_order() -> None:
+    from tuna_description.state import StampGroups
+    orders = [['odom', 'joints', 'fin'], ['fin', 'joints', 'odom'], ['joints', 'odom', 'fin']]
+    released = []
+    for order in orders:
+        g = StampGroups(('joints', 'odom', 'fin'))
+        out = []
+        for t in (0, 10, 20):
+            for kind in order:
+                out += g.add(kind, t, (kind, t))
+        released.append(out)
+    assert released[0] == released[1] == released[2]
+    assert [t for t, _ in released[0]] == [0, 10, 20]
+    assert all(len(group) == 3 for _, group in released[0])
+
+
+def test_stamp_groups_never_hold_back_or_lose_a_sample() -> None:
+    from tuna_description.state import StampGroups
+    g = StampGroups(('joints', 'odom'), max_pending=3)
+    assert g.add('joints', 0, 'j0') == []
+    # odom 0 never comes: joints 0 goes out with the next complete stamp, alone.
+    assert g.add('odom', 10, 'o10') == []
+    assert g.add('joints', 10, 'j10') == [(0, {'joints': 'j0'}),
+                                          (10, {'joints': 'j10', 'odom': 'o10'})]
+    # A kind that stops: released once max_pending stamps wait.
+    out = []
+    for t in (20, 30, 40, 50):
+        out += g.add('joints', t, f'j{t}')
+    assert out == [(20, {'joints': 'j20'})]
+    # Late (at or before the last release) goes out alone at once; before it starts over.
+    assert g.add('odom', 20, 'o20') == [(20, {'odom': 'o20'})]
+    assert g.add('joints', 5, 'j5') == [(5, {'joints': 'j5'}), (30, {'joints': 'j30'}),
+                                        (40, {'joints': 'j40'}), (50, {'joints': 'j50'})]
+    with pytest.raises(ValueError):
+        g.add('imu', 60, None)

@@ -19,6 +19,9 @@ STATE_PUBLISHER = table((
     ParamSpec('fin_joint', _BODY.fin_joint,
               'caudal fin: rigid on the last link, or on a passive joint', choices=FIN_JOINTS),
     ParamSpec('frame_prefix', '', "prefix of every frame name ('' or e.g. 'fish2/')"),
+    ParamSpec('odometry', False,
+              'odometry comes with every joint state (the simulator): /tf then carries both '
+              'of one stamp in one message, in stamp order, whatever order they arrive in'),
     ParamSpec('publish_markers', True, 'publish the trail and caption markers'),
     ParamSpec('trail_window', 20.0, 'length of the head trail in time', 0.5, 3600.0,
               unit='s'),

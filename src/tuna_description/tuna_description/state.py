@@ -8,7 +8,7 @@ frame (m, rad), from :func:`tuna_description.geometry.joint_transforms`.
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Deque, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Deque, Dict, List, Optional, Sequence, Tuple
 
 from .geometry import FishGeometry, FRAME_FIN, joint_transforms
 
@@ -90,6 +90,48 @@ class Trail:
         while self.points and self.points[0].t < t - self.window:
             self.points.popleft()
         return True
+
+
+class StampGroups:
+    """Samples of several kinds gathered by stamp, released in stamp order once complete.
+
+    ``add(kind, stamp, item)`` returns the groups it completes: (stamp, {kind: item}) for
+    every stamp up to the newest complete one. Each stamp is released once, so what is
+    computed from a group does not depend on the order the kinds arrived in (lockstep runs
+    record the same bytes). A group still incomplete when a later one completes, or once
+    ``max_pending`` stamps wait, is released as it is: a kind that stops coming delays
+    nothing for long and loses nothing. A sample at or before the last release is returned
+    alone at once; one before it also starts over (a replay that loops, a restarted
+    simulator), releasing what waits.
+    """
+
+    def __init__(self, kinds: Sequence[str], max_pending: int = 50) -> None:
+        if not kinds or max_pending < 1:
+            raise ValueError('StampGroups needs at least one kind and max_pending >= 1')
+        self.kinds = frozenset(kinds)
+        self.max_pending = max_pending
+        self._pending: Dict[int, Dict[str, Any]] = {}
+        self._released: Optional[int] = None
+
+    def add(self, kind: str, stamp: int, item: Any) -> List[Tuple[int, Dict[str, Any]]]:
+        if kind not in self.kinds:
+            raise ValueError(f'unknown kind {kind!r} (kinds: {sorted(self.kinds)})')
+        if self._released is not None and stamp <= self._released:
+            out = [(stamp, {kind: item})]
+            if stamp < self._released:
+                out += [(t, self._pending.pop(t)) for t in sorted(self._pending)]
+                self._released = None
+            return out
+        group = self._pending.setdefault(stamp, {})
+        group[kind] = item
+        upto = stamp if len(group) == len(self.kinds) else None
+        if upto is None and len(self._pending) > self.max_pending:
+            upto = min(self._pending)
+        if upto is None:
+            return []
+        out = [(t, self._pending.pop(t)) for t in sorted(self._pending) if t <= upto]
+        self._released = upto
+        return out
 
 
 def gait_text(speed: Optional[float], gait: Optional[Dict[str, object]]) -> str:

@@ -8,7 +8,9 @@ URDF, for this fish's tree, plus what the URDF cannot show):
 - ``/tf_static``: base_link -> imu_link, and link<n> -> caudal_fin with a rigid fin;
 - ``/tf``: odom -> base_link from ``odom`` (pose of the head's centre of mass), and
   link<i-1> -> link<i> from ``joint_states``, each at the stamp of the message it comes from;
-  with the passive fin, link<n> -> caudal_fin from ``fin_state``;
+  with the passive fin, link<n> -> caudal_fin from ``fin_state``. With ``odometry`` (the
+  launcher sets it with the simulator) all of one stamp go in one message once all have come
+  (state.StampGroups), so a lockstep run records the same /tf and markers every time;
 - ``markers`` (visualization_msgs/MarkerArray): the head's trail in odom and a caption with
   speed and commanded gait, every ``marker_period`` of ROS time;
 - ``body_markers`` (MarkerArray, latched, once): the URDF's meshes as frame-locked
@@ -27,6 +29,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from tuna_common import names, qos
 from tuna_common.node_main import run
@@ -38,7 +41,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .geometry import fish_geometry, FRAME_BASE, FRAME_IMU, segment_mesh
 from .node_params import problems, STATE_PUBLISHER
 from .state import (fin_transform, gait_text, moving_transforms, quaternion_yaw,
-                    static_transforms, Trail, Transform, yaw_quaternion)
+                    StampGroups, static_transforms, Trail, Transform, yaw_quaternion)
 from .urdf import BODY_COLOUR, COLOURS, urdf_xml
 
 TRAIL_COLOUR = (0.10, 0.65, 0.90, 0.9)
@@ -61,6 +64,11 @@ class StatePublisher(Node):
         self.speed: Optional[float] = None
         self.gait = None
         self._last_marker: Optional[float] = None
+        # One /tf message per stamp, built once all its sources are in: what it holds and
+        # the trail and caption do not depend on delivery order.
+        self.kinds = (['joints'] + (['odom'] if p['odometry'] else [])
+                      + (['fin'] if self.geom.passive_fin else []))
+        self.groups = StampGroups(self.kinds)
 
         self.desc_pub = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.TF_STATIC)
         self.static_pub = self.create_publisher(TFMessage, names.TF_STATIC, qos.TF_STATIC)
@@ -72,6 +80,9 @@ class StatePublisher(Node):
         self.create_subscription(GaitCommand, names.GAIT_COMMAND, self._on_gait, qos.LATCHED)
         if self.geom.passive_fin:
             self.create_subscription(JointState, names.FIN_STATE, self._on_fin, qos.STREAM)
+
+        # Asked by the launcher before the run starts, so the first caption holds the gait.
+        self.create_service(Trigger, 'state_publisher/ready', self._on_ready)
 
         self.desc_pub.publish(String(data=urdf_xml(self.geom, self.prefix)))
         if self.markers_on:
@@ -112,30 +123,53 @@ class StatePublisher(Node):
             arr.markers.append(mk)
         return arr
 
+    def _on_ready(self, request, response):
+        response.success = self.gait is not None
+        response.message = 'ready' if response.success else 'no gait command received yet'
+        return response
+
     def _on_joints(self, m: JointState) -> None:
-        try:
-            tfs = moving_transforms(self.geom, list(m.name), list(m.position))
-        except ValueError as exc:
-            self.get_logger().warn(f'joint state skipped: {exc}', throttle_duration_sec=5.0)
-            return
-        self.tf_pub.publish(self._message(m.header.stamp, tfs))
-        self._maybe_markers(m.header.stamp)
+        self._add('joints', m)
 
     def _on_fin(self, m: JointState) -> None:
-        if not m.position or not math.isfinite(m.position[0]):
-            return
-        self.tf_pub.publish(self._message(m.header.stamp,
-                                          [fin_transform(self.geom, float(m.position[0]))]))
+        self._add('fin', m)
 
     def _on_odom(self, m: Odometry) -> None:
-        p, o = m.pose.pose.position, m.pose.pose.orientation
-        yaw = quaternion_yaw(o.x, o.y, o.z, o.w)
-        if not all(math.isfinite(v) for v in (p.x, p.y, yaw)):
-            return
-        self.tf_pub.publish(self._message(
-            m.header.stamp, [(names.FRAME_ODOM, FRAME_BASE, p.x, p.y, yaw)]))
-        self.speed = float(m.twist.twist.linear.x)
-        self.trail.add(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, p.x, p.y)
+        if 'odom' in self.kinds:
+            self._add('odom', m)
+        else:
+            self._publish(m.header.stamp, {'odom': m})
+
+    def _add(self, kind: str, m) -> None:
+        stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        for _, group in self.groups.add(kind, stamp, m):
+            self._publish(next(iter(group.values())).header.stamp, group)
+
+    def _publish(self, stamp, group) -> None:
+        """/tf of one stamp (odom -> base_link, the joints, the passive fin), then markers."""
+        tfs: List[Transform] = []
+        od = group.get('odom')
+        if od is not None:
+            p, o = od.pose.pose.position, od.pose.pose.orientation
+            yaw = quaternion_yaw(o.x, o.y, o.z, o.w)
+            if all(math.isfinite(v) for v in (p.x, p.y, yaw)):
+                tfs.append((names.FRAME_ODOM, FRAME_BASE, p.x, p.y, yaw))
+                self.speed = float(od.twist.twist.linear.x)
+                self.trail.add(stamp.sec + stamp.nanosec * 1e-9, p.x, p.y)
+        js = group.get('joints')
+        if js is not None:
+            try:
+                tfs += moving_transforms(self.geom, list(js.name), list(js.position))
+            except ValueError as exc:
+                self.get_logger().warn(f'joint state skipped: {exc}',
+                                       throttle_duration_sec=5.0)
+        fin = group.get('fin')
+        if fin is not None and fin.position and math.isfinite(fin.position[0]):
+            tfs.append(fin_transform(self.geom, float(fin.position[0])))
+        if tfs:
+            self.tf_pub.publish(self._message(stamp, tfs))
+        if js is not None:
+            self._maybe_markers(stamp)
 
     def _on_gait(self, m: GaitCommand) -> None:
         self.gait = {'frequency': float(m.frequency), 'phase_lag': float(m.phase_lag),
