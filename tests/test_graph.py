@@ -282,6 +282,15 @@ def test_invalid_run_flags_are_refused_before_anything_starts(runs_dir):
     assert p.returncode == 2
     assert 'joint 1' in p.stderr and 'gait.frequency' in p.stderr
     assert not os.path.exists(os.path.join(runs_dir, 'refused'))
+    # Values only a node checks (its parameter ranges): refused from the nodes' own tables,
+    # every reason, before a process starts (they used to start the graph, then a node died).
+    p = tuna('run', '--bus-voltage', '0.5', '--amplitudes', '0.1,0.1,0.1,0.1', '--name',
+             'refused2', '--runs-dir', runs_dir, check=False, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert "sim.bus_voltage: the sim node's bus_voltage = 0.5 is outside [1, 48] V" in p.stderr
+    assert "the joint_controller node's bus_voltage = 0.5" in p.stderr
+    assert "the sim node's n_joints = 4 is outside [3, 3]" in p.stderr
+    assert not os.path.exists(os.path.join(runs_dir, 'refused2'))
 
 
 def test_passive_fin_option_reaches_the_simulator(runs_dir):

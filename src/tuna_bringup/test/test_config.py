@@ -56,3 +56,210 @@ def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in()
     cfg['cpg']['heading_mode'] = 'heading'
     sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     assert sim.params['start_subscribers_imu'] == 2
+
+
+# ---------------------------------------------------------------- what the nodes would refuse
+# Every parameter the launcher hands a node with a parameter table, and how to make the
+# configuration produce a given value of it (None: set by the launcher, not by the user).
+def _tables():
+    """The nodes' own tables, taken from their packages (not from the configuration module)."""
+    from tuna_cpg.node_params import CPG
+    from tuna_description.node_params import STATE_PUBLISHER
+    from tuna_joint_control.node_params import CONTROLLER
+    from tuna_sim.node_params import SIM
+    return {'sim': SIM, 'cpg': CPG, 'joint_controller': CONTROLLER,
+            'state_publisher': STATE_PUBLISHER}
+
+
+def _param_setters():
+    from tuna_bringup import launcher
+    cfg = config.load_config()
+    pi = 3.141592653589793
+    return launcher, cfg, {
+        'n_joints': lambda v: {'gait': {'amplitudes': [0.1] * v, 'offsets': [0.0] * v}},
+        'joint_index': lambda v: {'gait': {'amplitudes': [0.1] * v, 'offsets': [0.0] * v}},
+        'bus_voltage': lambda v: {'sim': {'bus_voltage': v}},
+        'control_rate': lambda v: {'sim': {'control_rate': v}},
+        'rate': lambda v: {'sim': {'control_rate': v}},
+        'dt': lambda v: {'sim': {'dt': v}},
+        'command_delay': lambda v: {'sim': {'command_delay': v}},
+        'duration': lambda v: {'duration': v},
+        'seed': lambda v: {'seed': v},
+        'convergence_time': lambda v: {'cpg': {'convergence_time': v}},
+        'heading_target': lambda v: {'cpg': {'heading_target': v}},
+        'frequency': lambda v: {'gait': {'frequency': v}},
+        'phase_lag': lambda v: {'gait': {'phase_lag_pi': v / pi}},
+    }
+
+
+# Set by the launcher from choices the configuration checks itself, or derived: nothing a user
+# can push outside the node's range (each is listed so a new parameter cannot go unnoticed).
+DERIVED = {'use_sim_time', 'autostart', 'frame_prefix', 'start_publishers_inputs',
+           'joints', 'env', 'fin_joint', 'timing', 'correction_prior_env', 'heading_mode',
+           'swing_correction', 'amplitudes', 'offsets', 'drive_mode', 'mode', 'estimator',
+           'pairing', 'odometry'}
+
+
+def _outside(spec):
+    """Values just outside the spec's range (none that the config's own duration bound, or
+    the integer type, makes impossible to reach)."""
+    span = spec.hi - spec.lo
+    step = 1 if isinstance(spec.default, int) else max(1e-3 * span, 1e-9)
+    return [spec.lo - step, spec.hi + step]
+
+
+def test_every_parameter_the_launcher_sets_is_in_the_nodes_table_or_derived():
+    launcher, cfg, setters = _param_setters()
+    tables = _tables()
+    for node in launcher.graph_nodes(cfg, '/tmp/x.mcap'):
+        specs = tables.get(node.executable)
+        if specs is None:
+            assert node.executable in ('recorder', 'view', 'hbridge_bridge'), node.executable
+            continue
+        for key in node.params:
+            if key.startswith('start_subscribers_') or key in DERIVED or key == 'use_sim_time':
+                continue
+            assert key in specs, f'{node.name} gets {key}, which its table does not hold'
+            assert key in setters, f'no test pushes {node.name}.{key} out of its range'
+
+
+def test_a_value_outside_any_nodes_range_is_refused_by_the_configuration():
+    launcher, cfg, setters = _param_setters()
+    tables = _tables()
+    tried = {}
+    for node in launcher.graph_nodes(cfg, '/tmp/x.mcap'):
+        specs = tables.get(node.executable, {})
+        for key in node.params:
+            spec = specs.get(key)
+            if spec is None or key not in setters or spec.lo is None:
+                continue
+            for value in _outside(spec):
+                if key in ('n_joints', 'joint_index') and value < 1:
+                    continue  # no amplitudes: refused as an empty list
+                bad = config.merge(cfg, setters[key](value))
+                reasons = config.validate(bad)
+                if key == 'duration':
+                    # The run's own range is narrower: (0, 3600] s against [0, 1e6].
+                    assert any(r.startswith('duration') for r in reasons), reasons
+                    continue
+                # The setter reaches the parameter, and the node's range refuses it.
+                got = [n.params[key] for n in launcher.graph_nodes(bad, '/tmp/x.mcap')
+                       if n.executable == node.executable]
+                assert pytest.approx(value, rel=1e-12) in got, (node.name, key, got, value)
+                assert any(f"the {node.executable} node's {key} " in r for r in reasons), (
+                    node.name, key, value, reasons)
+                tried[node.executable] = tried.get(node.executable, 0) + 1
+    assert set(tried) == set(tables) and sum(tried.values()) >= 20, tried
+
+
+def test_bus_voltage_and_joint_count_refused_with_all_reasons():
+    # tuna run --bus-voltage 0.5 --amplitudes 0.1,0.1,0.1,0.1: both reasons, before a start.
+    with pytest.raises(ValueError) as err:
+        config.load_config(None, {'sim': {'bus_voltage': 0.5},
+                                  'gait': {'amplitudes': [0.1] * 4, 'offsets': [0.0] * 4}})
+    text = str(err.value)
+    assert "sim.bus_voltage: the sim node's bus_voltage = 0.5 is outside [1, 48] V" in text
+    assert "the joint_controller node's bus_voltage = 0.5" in text
+    assert "gait.amplitudes (one per joint): the sim node's n_joints = 4" in text
+    # With the board: its three bridges.
+    with pytest.raises(ValueError) as err:
+        config.load_config(None, {'backend': 'hbridge',
+                                  'gait': {'amplitudes': [0.1] * 4, 'offsets': [0.0] * 4}})
+    assert 'the board has 3 joints' in str(err.value)
+
+
+def test_a_badly_typed_value_does_not_hide_the_other_reasons():
+    reasons = config.validate(config.merge(config.load_config(), {
+        'gait': {'frequency': float('nan'), 'amplitudes': [0.5, 0.5, 0.1],
+                 'offsets': [0.2, 0.0, 0.0]},
+        'sim': {'joints': 'magic', 'bus_voltage': 60.0}, 'seed': -1}))
+    assert len(reasons) == 6, reasons
+    text = '\n'.join(reasons)
+    for needle in ('gait.frequency must be a finite number', 'sim.joints must be one of',
+                   'joint 1: |offset| + amplitude = 0.7', "sim node's bus_voltage = 60.0",
+                   "joint_controller node's bus_voltage = 60.0", "sim node's seed = -1"):
+        assert needle in text
+
+
+def test_the_nodes_cross_checks_are_asked():
+    reasons = config.validate(config.merge(config.load_config(), {
+        'sim': {'command_delay': 0.0015}, 'namespace': '/fish 2'}))
+    assert any('command_delay must be a multiple of dt' in r for r in reasons), reasons
+    assert any(r.startswith('namespace must be absolute') for r in reasons), reasons
+
+
+# ---------------------------------------------------------------- default.yaml, the user's view
+def _owners():
+    """Each key of config/default.yaml -> the defaults of what owns it (a core's dataclass or
+    constant, a node's declared default), in the YAML's units."""
+    import math
+    from tuna_common import constants, names
+    from tuna_cpg.cpg import CpgConfig
+    from tuna_joint_control.controller import JointControllerConfig
+    from tuna_sim.params import BodyParams, COMMAND_DELAY_S, EMJointParams
+    from tuna_sim.sweep import SweepConfig
+    t = _tables()
+    sim, cpg, ctl = t['sim'], t['cpg'], t['joint_controller']
+    return {
+        'seed': [sim['seed'].default],
+        'namespace': [names.DEFAULT_NAMESPACE],
+        'gait.frequency': [constants.FIG17_FREQUENCY_HZ, cpg['frequency'].default],
+        'gait.phase_lag_pi': [constants.FIG17_PHASE_LAG_PI,
+                              cpg['phase_lag'].default / math.pi],
+        'gait.amplitudes': [list(constants.FIG17_AMPLITUDES_RAD), cpg['amplitudes'].default,
+                            list(SweepConfig.amplitudes)],
+        'gait.offsets': [cpg['offsets'].default],
+        'gait.drive_mode': [cpg['drive_mode'].default, SweepConfig.drive_mode],
+        'sim.joints': [sim['joints'].default],
+        'sim.env': [sim['env'].default, SweepConfig.env],
+        'sim.fin_joint': [sim['fin_joint'].default, BodyParams().fin_joint],
+        'sim.bus_voltage': [constants.BUS_VOLTAGE_V, sim['bus_voltage'].default,
+                            ctl['bus_voltage'].default, EMJointParams().v_bus,
+                            JointControllerConfig().bus_voltage, SweepConfig.bus_voltage],
+        'sim.timing': [sim['timing'].default],
+        'sim.control_rate': [constants.CONTROL_RATE_HZ, sim['control_rate'].default,
+                             cpg['rate'].default, JointControllerConfig().sample_rate_hz,
+                             SweepConfig.control_rate],
+        'sim.dt': [sim['dt'].default],
+        'sim.command_delay': [COMMAND_DELAY_S, sim['command_delay'].default],
+        'controller.mode': [ctl['mode'].default],
+        'controller.estimator': [ctl['estimator'].default, JointControllerConfig().estimator,
+                                 SweepConfig.estimator],
+        'cpg.convergence_time': [cpg['convergence_time'].default,
+                                 CpgConfig().convergence_time_s],
+        'cpg.heading_mode': [cpg['heading_mode'].default],
+        'cpg.heading_target': [cpg['heading_target'].default],
+    }
+
+
+# What only the run has (no core or node default to agree with), and where the run's default
+# differs on purpose from a node's own.
+RUN_ONLY = {'name', 'runs_dir', 'duration', 'domain_id', 'backend', 'port', 'view.enabled',
+            'view.host', 'view.port', 'view.allow'}
+DIFFERENT = {
+    # The run closes the loop over the whole graph (the cpg's gait corrector, set by the
+    # launcher with swing_correction); a joint controller started alone stays in open loop.
+    'controller.mode': ('closed_loop', 'open_loop'),
+}
+
+
+def _flat(d, prefix=''):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flat(v, f'{prefix}{k}.')
+        else:
+            yield f'{prefix}{k}', v
+
+
+def test_default_yaml_is_the_cores_defaults():
+    yaml_defaults = dict(_flat(config.load_yaml(config.default_config_path())))
+    owners = _owners()
+    assert set(yaml_defaults) == set(owners) | RUN_ONLY, 'a key without an owner (or gone)'
+    for key, owned in owners.items():
+        value = yaml_defaults[key]
+        if key in DIFFERENT:
+            assert (value, owned[0]) == DIFFERENT[key], key
+            continue
+        for d in owned:
+            same = d == value if isinstance(value, str) else d == pytest.approx(value, rel=1e-12)
+            assert same, f'{key}: default.yaml {value!r}, its owner {d!r}'

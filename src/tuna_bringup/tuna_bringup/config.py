@@ -1,27 +1,48 @@
 """Run configuration: defaults (config/default.yaml), a user file, then flags; validated.
 
-ROS-free. ``load_config`` returns a plain dict; ``validate`` lists every problem found.
+ROS-free. ``load_config`` returns a plain dict; ``validate`` lists every problem found: the
+configuration's own (types, keys, what the launcher alone uses) and every value a node of the
+graph would refuse, asked of the nodes' own parameter specs (``<package>.node_params``, which
+the nodes declare their parameters from) with the parameters the launcher would hand them.
 """
 
 import copy
 import math
 import os
+import re
 from typing import Any, Dict, List, Optional
 
+from tuna_common import constants
+from tuna_cpg import node_params as cpg_params
+from tuna_description import node_params as state_publisher_params
+from tuna_joint_control import node_params as controller_params
+from tuna_joint_control.protocol import N_JOINTS as BOARD_JOINTS
+from tuna_sim import node_params as sim_params
 import yaml
 
 BACKENDS = ('sim', 'hbridge')
-DRIVE_MODES = ('cruise', 'burst')
-JOINT_MODES = ('em', 'ideal')
-ENVS = ('water', 'air-pivot')
-FIN_JOINTS = ('rigid', 'passive')
-TIMINGS = ('lockstep', 'realtime')
-CONTROL_MODES = ('open_loop', 'closed_loop')
-ESTIMATORS = ('fast', 'paper')
+# The choices are the nodes' own.
+DRIVE_MODES = cpg_params.CPG['drive_mode'].choices
+JOINT_MODES = sim_params.SIM['joints'].choices
+ENVS = sim_params.SIM['env'].choices
+FIN_JOINTS = sim_params.SIM['fin_joint'].choices
+TIMINGS = sim_params.SIM['timing'].choices
+CONTROL_MODES = controller_params.CONTROLLER['mode'].choices
+ESTIMATORS = controller_params.CONTROLLER['estimator'].choices
+# The cpg's modes but yaw_rate (the run has no yaw rate target).
 HEADING_MODES = ('off', 'heading')
 # What the live view may let its clients do (view_core.CAPABILITIES; none by default).
 VIEW_CAPABILITIES = ('client_publish', 'parameters')
-JOINT_LIMIT = 0.6  # rad, the joint stops
+JOINT_LIMIT = constants.JOINT_STOP_RAD  # rad, the joint stops
+
+# Each node of the graph with a parameter table: its specs and its checks across parameters.
+NODE_PARAMS = {
+    ('tuna_sim', 'sim'): (sim_params.SIM, sim_params.problems),
+    ('tuna_cpg', 'cpg'): (cpg_params.CPG, cpg_params.problems),
+    ('tuna_joint_control', 'joint_controller'): (controller_params.CONTROLLER, None),
+    ('tuna_description', 'state_publisher'): (state_publisher_params.STATE_PUBLISHER,
+                                              state_publisher_params.problems),
+}
 
 
 def default_config_path() -> str:
@@ -72,7 +93,7 @@ def load_config(user_file: Optional[str] = None,
         cfg = merge(cfg, overrides)
     problems = validate(cfg)
     if problems:
-        raise ValueError('invalid configuration: ' + '; '.join(problems))
+        raise ValueError('invalid configuration:\n  - ' + '\n  - '.join(problems))
     return cfg
 
 
@@ -81,7 +102,8 @@ def _num(x: Any) -> bool:
 
 
 def validate(cfg: Dict[str, Any]) -> List[str]:
-    """Every reason the configuration is refused (empty: valid)."""
+    """Every reason the configuration is refused (empty: valid): its own checks, then what
+    the nodes the launcher would start would refuse of the parameters it would give them."""
     p: List[str] = []
     ref = load_yaml(default_config_path())
     for key in cfg:
@@ -94,69 +116,107 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
         for key in cfg[sect]:
             if key not in ref[sect]:
                 p.append(f'unknown key {sect}.{key}')
+    # Keys without the type the launcher needs to build the nodes' parameters: the nodes are
+    # asked with their defaults instead (and their reasons about them left out).
+    bad: List[str] = []
 
     def choice(path: str, value: Any, options) -> None:
         if value not in options:
             p.append(f'{path} must be one of {", ".join(options)} (got {value!r})')
+            bad.append(path)
 
-    def number(path: str, value: Any, lo: float, hi: float, open_lo: bool = False) -> None:
+    def number(path: str, value: Any, lo: Optional[float] = None, hi: Optional[float] = None,
+               open_lo: bool = False) -> None:
         if not _num(value):
             p.append(f'{path} must be a finite number (got {value!r})')
-        elif value < lo or value > hi or (open_lo and value == lo):
+            bad.append(path)
+        elif lo is not None and hi is not None and (
+                value < lo or value > hi or (open_lo and value == lo)):
             p.append(f'{path} = {value} is outside {"(" if open_lo else "["}{lo}, {hi}]')
 
+    # What the launcher alone uses.
     number('duration', cfg.get('duration'), 0.0, 3600.0, open_lo=True)
     if not isinstance(cfg.get('seed'), int) or isinstance(cfg.get('seed'), bool):
         p.append('seed must be an integer')
+        bad.append('seed')
     choice('backend', cfg.get('backend'), BACKENDS)
     ns = cfg.get('namespace')
-    if not isinstance(ns, str) or not ns.startswith('/') or ns.endswith('/') and ns != '/':
-        p.append(f'namespace must be absolute, like /tuna (got {ns!r})')
+    if not isinstance(ns, str) or not _NAMESPACE.fullmatch(ns):
+        p.append('namespace must be absolute, of names of letters, digits and _ not starting '
+                 f'with a digit, like /tuna (got {ns!r})')
+        bad.append('namespace')
     dom = cfg.get('domain_id')
     if dom is not None and (not isinstance(dom, int) or not 0 <= dom <= 232):
         p.append(f'domain_id must be an integer in [0, 232] (got {dom!r})')
     name = cfg.get('name')
     if not isinstance(name, str) or '/' in name or name in ('.', '..'):
         p.append(f'name must be a plain folder name (got {name!r})')
+    if not isinstance(cfg.get('port'), str):
+        p.append(f'port must be a device path (got {cfg.get("port")!r})')
+        bad.append('port')
 
-    g = cfg['gait']
-    number('gait.frequency', g.get('frequency'), 0.0, 8.0)
-    number('gait.phase_lag_pi', g.get('phase_lag_pi'), 0.0, 1.0)
+    # The types the nodes' parameters are built from; their ranges are the nodes' (below).
+    g, s, c, cp = cfg['gait'], cfg['sim'], cfg['controller'], cfg['cpg']
+    number('gait.frequency', g.get('frequency'))
+    number('gait.phase_lag_pi', g.get('phase_lag_pi'))
     choice('gait.drive_mode', g.get('drive_mode'), DRIVE_MODES)
     amps, offs = g.get('amplitudes'), g.get('offsets')
     if not isinstance(amps, list) or not amps or not all(_num(a) for a in amps):
         p.append('gait.amplitudes must be a list of numbers (rad), one per joint')
+        bad.extend(('gait.amplitudes', 'gait.offsets'))
     elif not isinstance(offs, list) or len(offs) != len(amps) or not all(_num(o) for o in offs):
         p.append('gait.offsets must be a list of numbers (rad), as many as amplitudes')
-    else:
-        for i, (a, o) in enumerate(zip(amps, offs), start=1):
-            if a < 0:
-                p.append(f'gait.amplitudes[{i}] = {a} is negative')
-            if abs(o) + a > JOINT_LIMIT:
-                p.append(f'joint {i}: |offset| + amplitude = {abs(o) + a:.3f} rad exceeds '
-                         f'the joint limit {JOINT_LIMIT} rad')
-
-    s = cfg['sim']
+        bad.extend(('gait.amplitudes', 'gait.offsets'))
     choice('sim.joints', s.get('joints'), JOINT_MODES)
     choice('sim.env', s.get('env'), ENVS)
     choice('sim.fin_joint', s.get('fin_joint', 'rigid'), FIN_JOINTS)
-    number('sim.command_delay', s.get('command_delay', 0.002), 0.0, 0.01)
     choice('sim.timing', s.get('timing'), TIMINGS)
-    number('sim.bus_voltage', s.get('bus_voltage'), 0.0, 48.0, open_lo=True)
-    number('sim.control_rate', s.get('control_rate'), 10.0, 1000.0)
-    number('sim.dt', s.get('dt'), 1e-5, 0.01)
-    if _num(s.get('control_rate')) and _num(s.get('dt')) and s['control_rate'] > 0:
-        ratio = 1.0 / s['control_rate'] / s['dt']
-        if abs(ratio - round(ratio)) > 1e-6:
-            p.append('sim.dt must divide the control period 1/sim.control_rate')
-    c = cfg['controller']
+    for key in ('command_delay', 'bus_voltage', 'control_rate', 'dt'):
+        number(f'sim.{key}', s.get(key, 0.0))
     choice('controller.mode', c.get('mode'), CONTROL_MODES)
     choice('controller.estimator', c.get('estimator'), ESTIMATORS)
-    number('cpg.convergence_time', cfg['cpg'].get('convergence_time'), 0.01, 10.0)
-    choice('cpg.heading_mode', cfg['cpg'].get('heading_mode'), HEADING_MODES)
-    number('cpg.heading_target', cfg['cpg'].get('heading_target'), -math.pi, math.pi)
+    number('cpg.convergence_time', cp.get('convergence_time'))
+    choice('cpg.heading_mode', cp.get('heading_mode'), HEADING_MODES)
+    number('cpg.heading_target', cp.get('heading_target'))
     _validate_view(cfg.get('view'), ref['view'], p)
+    good = copy.deepcopy(cfg)
+    good['view'] = ref['view']
+    for path in bad:
+        *sects, key = path.split('.')
+        at, default = good, ref
+        for sect in sects:
+            at, default = at[sect], default[sect]
+        at[key] = default[key]
+    p.extend(why for why in node_problems(good)
+             if not any(why.startswith(path + ':') or why.startswith(path + ' (')
+                        for path in bad))
     return p
+
+
+_NAMESPACE = re.compile(r'/|(/[A-Za-z_][A-Za-z0-9_]*)+')
+
+
+def node_problems(cfg: Dict[str, Any]) -> List[str]:
+    """What the nodes of the graph would refuse of the parameters the launcher would give
+    them (tuna_bringup.launcher.graph_nodes), each reason once, named by the configuration
+    key it comes from."""
+    from .launcher import CONFIG_SOURCE, graph_nodes  # the launcher imports this module
+    out: List[str] = []
+    for node in graph_nodes(cfg, 'run.mcap'):
+        params = dict(node.params)
+        specs, across = NODE_PARAMS.get((node.package, node.executable), ({}, None))
+        if node.executable == 'hbridge_bridge' and params['n_joints'] != BOARD_JOINTS:
+            out.append(f'gait.amplitudes: the board has {BOARD_JOINTS} joints '
+                       f'(got {params["n_joints"]} amplitudes)')
+        for key, value in params.items():
+            spec = specs.get(key)
+            why = spec.problem(value) if spec is not None else ''
+            if why:
+                source = CONFIG_SOURCE.get(key, key)
+                out.append(f'{source}: the {node.executable} node\'s {key} {why}')
+        if across is not None:
+            out.extend(f'{node.executable} node: {why}' for why in across(params))
+    return list(dict.fromkeys(out))
 
 
 def _validate_view(v: Any, ref: Dict[str, Any], p: List[str]) -> None:

@@ -46,6 +46,25 @@ def executable_path(package: str, executable: str) -> str:
     return path
 
 
+# The configuration key each node parameter the launcher sets comes from (graph_nodes), to
+# name it in a refusal (config.node_problems).
+CONFIG_SOURCE = {
+    'n_joints': 'gait.amplitudes (one per joint)',
+    'joint_index': 'gait.amplitudes (one per joint)',
+    'joints': 'sim.joints', 'env': 'sim.env', 'correction_prior_env': 'sim.env',
+    'fin_joint': 'sim.fin_joint', 'command_delay': 'sim.command_delay',
+    'bus_voltage': 'sim.bus_voltage', 'max_voltage': 'sim.bus_voltage',
+    'timing': 'sim.timing', 'control_rate': 'sim.control_rate', 'rate': 'sim.control_rate',
+    'telemetry_rate': 'sim.control_rate', 'dt': 'sim.dt', 'duration': 'duration',
+    'seed': 'seed', 'frame_prefix': 'namespace', 'port': 'port',
+    'convergence_time': 'cpg.convergence_time', 'heading_mode': 'cpg.heading_mode',
+    'heading_target': 'cpg.heading_target', 'swing_correction': 'controller.mode',
+    'frequency': 'gait.frequency', 'phase_lag': 'gait.phase_lag_pi',
+    'amplitudes': 'gait.amplitudes', 'offsets': 'gait.offsets', 'drive_mode': 'gait.drive_mode',
+    'mode': 'controller.mode', 'estimator': 'controller.estimator', 'pairing': 'backend',
+}
+
+
 def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     """The processes of a run and their parameters."""
     n = config_mod.n_joints(cfg)

@@ -36,7 +36,7 @@ class ParamSpec:
             if not (isinstance(value, (int, float)) and math.isfinite(value)
                     and self.lo <= value <= self.hi):
                 unit = f' {self.unit}' if self.unit else ''
-                return f'= {value!r} is outside [{self.lo:g}, {self.hi:g}]{unit}'
+                return f'= {value!r} is outside [{_text(self.lo)}, {_text(self.hi)}]{unit}'
         if self.choices is not None and value not in self.choices:
             return f'must be one of {", ".join(self.choices)} (got {value!r})'
         return ''
@@ -46,6 +46,10 @@ _KIND_TEXT = {'bool': 'true or false', 'int': 'an integer', 'float': 'a floating
               'str': 'a string', 'float[]': 'a list of floating-point numbers',
               'str[]': 'a list of strings', 'int[]': 'a list of integers',
               'bool[]': 'a list of true/false', '?': 'a parameter value'}
+
+
+def _text(x: float) -> str:
+    return str(x) if isinstance(x, int) else f'{x:.6g}'
 
 
 def _kind(value: Any) -> str:

@@ -25,9 +25,9 @@ from tuna_common.params import declare_spec
 from tuna_msgs.msg import GaitCommand as GaitCommandMsg
 from tuna_msgs.msg import JointReference, SwingEstimate
 
-from .cpg import Cpg, CpgConfig, GaitCommand, validate_command
+from .cpg import Cpg, GaitCommand, validate_command
 from .heading import GyroHeading, HeadingController, HeadingControllerConfig
-from .node_params import CPG
+from .node_params import CPG, gait
 from .swing_corrector import SwingCorrector, SwingCorrectorConfig
 from .swing_prior import priors
 
@@ -42,15 +42,15 @@ class CpgNode(Node):
         self.rate = declare_spec(self, CPG['rate'])
         conv = declare_spec(self, CPG['convergence_time'])
         limit = declare_spec(self, CPG['joint_limit'])
-        self.cfg = CpgConfig(n_joints=n, convergence_time_s=conv, joint_limit_rad=limit,
-                             amplitude_limit_rad=limit)
         f = declare_spec(self, CPG['frequency'])
         lag = declare_spec(self, CPG['phase_lag'])
         amps = declare_spec(self, CPG['amplitudes'],
                             list(CPG['amplitudes'].default)[:n] + [0.1] * max(0, n - 3))
         offs = declare_spec(self, CPG['offsets'], [0.0] * n)
         mode = declare_spec(self, CPG['drive_mode'])
-        cmd = GaitCommand(f, lag, tuple(amps), tuple(offs), mode)
+        self.cfg, cmd = gait(dict(n_joints=n, convergence_time=conv, joint_limit=limit,
+                                  frequency=f, phase_lag=lag, amplitudes=amps, offsets=offs,
+                                  drive_mode=mode))
         reasons = validate_command(cmd, self.cfg)
         if reasons:
             raise ValueError('gait parameters refused: ' + '; '.join(reasons))

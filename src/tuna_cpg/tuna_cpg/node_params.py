@@ -2,30 +2,34 @@
 
 The node declares them from here (tuna_common.params.declare_spec); the launcher's check
 (tuna_bringup.config.validate) refuses, from the same specs, every value the node would
-refuse (and the gait through :func:`tuna_cpg.cpg.validate_command`, as the node does).
+refuse (and the gait as a whole through :func:`problems`, as the node does).
 """
 
 import math
+from typing import Any, Dict, List, Tuple
 
-from tuna_common import names
+from tuna_common import constants as c, names
 from tuna_common.spec import ParamSpec, table
 
+from .cpg import CpgConfig, GaitCommand, GaitLimits, validate_command
 from .heading import HeadingControllerConfig
 from .swing_corrector import SwingCorrectorConfig
 from .swing_prior import ENVIRONMENTS
 
 CPG = table((
     ParamSpec('n_joints', 3, 'number of joints', 1, 32),
-    ParamSpec('rate', 100.0, 'reference rate', 1.0, 1000.0, unit='Hz'),
+    ParamSpec('rate', c.CONTROL_RATE_HZ, 'reference rate', 1.0, 1000.0, unit='Hz'),
     ParamSpec('convergence_time', 0.5, 'settling time of a change of command', 0.01, 10.0,
               unit='s'),
-    ParamSpec('joint_limit', 0.6, 'joint stop, |offset| + amplitude <= it', 0.01, 1.5,
-              unit='rad'),
-    ParamSpec('frequency', 3.0, 'swing frequency', 0.0, 8.0, unit='Hz', read_only=False),
-    ParamSpec('phase_lag', 0.3 * math.pi, 'lag of each joint behind the previous one',
-              0.0, math.pi, unit='rad', read_only=False),
-    ParamSpec('amplitudes', [0.26, 0.26, 0.12], 'swing amplitude per joint', unit='rad',
-              read_only=False),
+    ParamSpec('joint_limit', c.JOINT_STOP_RAD, 'joint stop, |offset| + amplitude <= it',
+              0.01, 1.5, unit='rad'),
+    ParamSpec('frequency', c.FIG17_FREQUENCY_HZ, 'swing frequency',
+              0.0, GaitLimits.max_frequency_hz, unit='Hz', read_only=False),
+    ParamSpec('phase_lag', c.FIG17_PHASE_LAG_PI * math.pi,
+              'lag of each joint behind the previous one', 0.0, GaitLimits.max_phase_lag_rad,
+              unit='rad', read_only=False),
+    ParamSpec('amplitudes', list(c.FIG17_AMPLITUDES_RAD), 'swing amplitude per joint',
+              unit='rad', read_only=False),
     ParamSpec('offsets', [0.0, 0.0, 0.0], 'zero offset per joint', unit='rad',
               read_only=False),
     ParamSpec('drive_mode', 'cruise', 'coil drive mode', choices=names.DRIVE_MODES,
@@ -58,3 +62,29 @@ CPG = table((
     ParamSpec('turn_sign', HeadingControllerConfig.turn_sign,
               'sign of the yaw rate a positive common offset bias produces', -1.0, 1.0),
 ))
+
+
+def gait(values: Dict[str, Any]) -> Tuple[CpgConfig, GaitCommand]:
+    """The CPG's configuration and its first command, from the node's parameter values (the
+    defaults for those not given)."""
+    v = {name: spec.default for name, spec in CPG.items()}
+    v.update(values)
+    limit = v['joint_limit']
+    cfg = CpgConfig(n_joints=v['n_joints'], convergence_time_s=v['convergence_time'],
+                    joint_limit_rad=limit, amplitude_limit_rad=limit)
+    cmd = GaitCommand(v['frequency'], v['phase_lag'], tuple(v['amplitudes']),
+                      tuple(v['offsets']), v['drive_mode'])
+    return cfg, cmd
+
+
+def problems(values: Dict[str, Any]) -> List[str]:
+    """What the node refuses beyond each parameter's own range: the gait as a whole (one
+    amplitude and one offset per joint, each joint within its stop: validate_command) and a
+    turn sign other than -1 or +1. A value its own spec refuses is left out (given as the
+    default), so a reason is not given twice."""
+    ok = {k: v for k, v in values.items() if k in CPG and not CPG[k].problem(v)}
+    cfg, cmd = gait(ok)
+    out = ['gait: ' + r for r in validate_command(cmd, cfg)]
+    if abs(ok.get('turn_sign', 1.0)) != 1.0:
+        out.append('turn_sign must be -1 or +1')
+    return out

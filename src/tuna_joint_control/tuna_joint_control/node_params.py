@@ -9,6 +9,7 @@ the specs hold those of the default one.
 
 import math
 
+from tuna_common import constants as c
 from tuna_common.spec import ParamSpec, table
 
 from .controller import default_outer_gains, ServoGains
@@ -21,8 +22,8 @@ CONTROLLER = table((
               'open_loop: servo on the CPG reference; closed_loop: FFT + PID on top',
               choices=('open_loop', 'closed_loop')),
     ParamSpec('estimator', 'fast', 'swing estimator', choices=('fast', 'paper')),
-    ParamSpec('bus_voltage', 13.5, 'limit of the commanded coil voltage', 0.1, 48.0,
-              unit='V'),
+    ParamSpec('bus_voltage', c.BUS_VOLTAGE_V, 'limit of the commanded coil voltage',
+              *c.BUS_VOLTAGE_RANGE_V, unit='V'),
     ParamSpec('stale_timeout', 0.1,
               'joint-state age (ROS time) after which the coil is switched off', 0.001, 10.0,
               unit='s'),

@@ -7,7 +7,7 @@ the node would refuse.
 
 from typing import Any, Dict, List
 
-from tuna_common import names
+from tuna_common import constants as c, names
 from tuna_common.spec import ParamSpec, table
 
 from .params import BodyParams, COMMAND_DELAY_S, FIN_JOINTS
@@ -15,15 +15,17 @@ from .params import BodyParams, COMMAND_DELAY_S, FIN_JOINTS
 _BODY = BodyParams()
 
 SIM = table((
-    ParamSpec('n_joints', 3, 'number of joints', 3, 3),
+    ParamSpec('n_joints', names.N_JOINTS_DEFAULT, 'number of joints', names.N_JOINTS_DEFAULT,
+              names.N_JOINTS_DEFAULT),
     ParamSpec('joints', 'em', 'em: coil-driven joints; ideal: joints follow the CPG',
               choices=('em', 'ideal')),
     ParamSpec('env', 'water', 'water, or air-pivot (in air on a pivot at the CG)',
               choices=('water', 'air-pivot')),
-    ParamSpec('bus_voltage', 13.5, 'H-bridge supply voltage', 1.0, 48.0, unit='V'),
+    ParamSpec('bus_voltage', c.BUS_VOLTAGE_V, 'H-bridge supply voltage', *c.BUS_VOLTAGE_RANGE_V,
+              unit='V'),
     ParamSpec('timing', 'lockstep', 'lockstep or realtime', choices=('lockstep', 'realtime')),
-    ParamSpec('control_rate', 100.0, 'rate of steps, states and /clock', 10.0, 1000.0,
-              unit='Hz'),
+    ParamSpec('control_rate', c.CONTROL_RATE_HZ, 'rate of steps, states and /clock',
+              *c.CONTROL_RATE_RANGE_HZ, unit='Hz'),
     ParamSpec('dt', 0.001, 'integration step', 1e-5, 0.01, unit='s'),
     ParamSpec('duration', 0.0, 'simulated time after which the simulator stops; 0: never',
               0.0, 1e6, unit='s'),
