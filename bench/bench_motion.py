@@ -21,6 +21,7 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from tuna_common import constants
 from tuna_cpg.cpg import GaitCommand
 from tuna_cpg.swing_corrector import SwingCorrector
 from tuna_joint_control.controller import JointControllerConfig
@@ -28,7 +29,7 @@ from tuna_sim.params import COMMAND_DELAY_S, DisturbanceParams, FishParams
 from tuna_sim.simulator import FishSimulator
 from tuna_sim.stack import ControlStack
 
-CONTROL_RATE = 100.0
+CONTROL_RATE = constants.CONTROL_RATE_HZ
 DEG = math.pi / 180.0
 
 
@@ -62,7 +63,8 @@ def _sim_params(bus: float, dist: Optional[DisturbanceParams],
 
 
 def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
-               mode: str = 'closed_loop', estimator: str = 'fast', bus: float = 13.5,
+               mode: str = 'closed_loop', estimator: str = 'fast',
+               bus: float = constants.BUS_VOLTAGE_V,
                disturbance: Optional[DisturbanceParams] = None,
                hall_noise: Optional[float] = None, seed: int = 0, dt: float = 0.001,
                config: Optional[Callable[[int], JointControllerConfig]] = None,
@@ -272,7 +274,7 @@ def gait_corrected() -> Tuple[Callable[[int], JointControllerConfig], SwingCorre
     from tuna_cpg.swing_corrector import SwingCorrectorConfig
     from tuna_cpg.swing_prior import CORRECTION_PRIOR, PRIOR
 
-    def config(i: int, bus: float = 13.5) -> JointControllerConfig:
+    def config(i: int, bus: float = constants.BUS_VOLTAGE_V) -> JointControllerConfig:
         return JointControllerConfig(mode='closed_loop', swing_loop='gait', bus_voltage=bus)
 
     return config, SwingCorrector(SwingCorrectorConfig(prior=PRIOR,
@@ -332,13 +334,15 @@ def main(argv: Optional[List[str]] = None) -> int:
                 worst = max(worst, step_overshoot(tr, STEPS, i))
             print('item3 %-11s steps 2->4 Hz, amplitude, offset: worst overshoot %.1f %% of the '
                   'command; largest excess over the CPG\'s instantaneous amplitude %.1f %%; '
-                  'max |V| %.2f (bus 13.5)'
-                  % (mode, 100 * worst, 100 * lag, float(np.max(np.abs(tr.voltage)))))
+                  'max |V| %.2f (bus %g)'
+                  % (mode, 100 * worst, 100 * lag, float(np.max(np.abs(tr.voltage))),
+                     constants.BUS_VOLTAGE_V))
             sys.stdout.flush()
     return 0
 
 
-PHASE_GAIT = GaitCommand(5.0, 0.3 * math.pi, (0.26, 0.26, 0.12), (0.0, 0.0, 0.0))
+PHASE_GAIT = GaitCommand(5.0, constants.FIG17_PHASE_LAG_PI * math.pi,
+                         constants.FIG17_AMPLITUDES_RAD, (0.0, 0.0, 0.0))
 STEPS = [(0.0, GaitCommand(2.0, 0.3 * math.pi, (0.2, 0.2, 0.1), (0.0, 0.0, 0.0))),
          (10.0, GaitCommand(4.0, 0.3 * math.pi, (0.2, 0.2, 0.1), (0.0, 0.0, 0.0))),
          (20.0, GaitCommand(4.0, 0.3 * math.pi, (0.15, 0.15, 0.08), (0.0, 0.0, 0.0))),

@@ -22,12 +22,14 @@ import yaml
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim'))
 
+from tuna_common import constants  # noqa: E402
 from tuna_sim.joints import travelling_wave  # noqa: E402
 from tuna_sim.params import FishParams  # noqa: E402
 from tuna_sim.simulator import FishSimulator  # noqa: E402
 from tuna_sim import sweep  # noqa: E402
 
-FIG17 = (3.0, 0.3 * math.pi, (0.26, 0.26, 0.12))
+FIG17 = (constants.FIG17_FREQUENCY_HZ, constants.FIG17_PHASE_LAG_PI * math.pi,
+         constants.FIG17_AMPLITUDES_RAD)
 
 
 def em_run(duration: float, dt: float, n: int = 3, kernel=None) -> tuple:

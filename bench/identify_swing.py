@@ -27,16 +27,17 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_motion as bm  # noqa: E402
+from tuna_common import constants  # noqa: E402
 from tuna_cpg.cpg import GaitCommand  # noqa: E402
 from tuna_cpg.swing_corrector import (complex_to_real, SwingCorrector,  # noqa: E402
                                       SwingCorrectorConfig)
 from tuna_joint_control.controller import JointControllerConfig  # noqa: E402
 
-AMPLITUDES = (0.26, 0.26, 0.12)
+AMPLITUDES = constants.FIG17_AMPLITUDES_RAD
 
 
 def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float = 2.0,
-            bus: float = 13.5, env: str = 'water') -> np.ndarray:
+            bus: float = constants.BUS_VOLTAGE_V, env: str = 'water') -> np.ndarray:
     """v(y) (rad) with the correction c held (gain 0)."""
     n = len(AMPLITUDES)
     corr = SwingCorrector(SwingCorrectorConfig(n_joints=n, gain=0.0))
@@ -59,7 +60,7 @@ def measure(frequency: float, c: np.ndarray, duration: float = 5.0, fit_s: float
     return complex_to_real(y)
 
 
-def jacobian(frequency: float, delta: float = 0.02, bus: float = 13.5,
+def jacobian(frequency: float, delta: float = 0.02, bus: float = constants.BUS_VOLTAGE_V,
              env: str = 'water') -> np.ndarray:
     """Central-difference Jacobian (2n x 2n) around c = 0."""
     n = len(AMPLITUDES)
@@ -75,7 +76,7 @@ def jacobian(frequency: float, delta: float = 0.02, bus: float = 13.5,
 
 
 def converged_correction(frequency: float, duration: float = 12.0,
-                         bus: float = 13.5, env: str = 'water') -> np.ndarray:
+                         bus: float = constants.BUS_VOLTAGE_V, env: str = 'water') -> np.ndarray:
     """Correction c (complex, rad) the corrector reaches at the Fig. 17 amplitudes, with the
     Jacobian prior of ``env`` and no correction prior (``correction_prior`` empty)."""
     from tuna_cpg.swing_prior import priors
@@ -93,7 +94,7 @@ def converged_correction(frequency: float, duration: float = 12.0,
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--frequencies', default='1,2,3,4,5')
-    ap.add_argument('--bus', type=float, default=13.5)
+    ap.add_argument('--bus', type=float, default=constants.BUS_VOLTAGE_V)
     ap.add_argument('--env', default='water', choices=('water', 'air-pivot'))
     ap.add_argument('--corrections', action='store_true',
                     help='print the converged corrections (CORRECTION_PRIOR) instead')

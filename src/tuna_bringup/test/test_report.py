@@ -232,3 +232,15 @@ def test_long_run_animation_and_plots_stay_bounded(tmp_path):
     assert Image.open(os.path.join(run, 'swim.gif')).n_frames == 101
     # Generous: a shared machine; the figure of interest is in the module docstring.
     assert elapsed < 60.0, elapsed
+
+
+def test_summary_speed_in_body_lengths_uses_the_models_length(tmp_path):
+    from tuna_bringup.summary import format_summary, summarize
+    from tuna_sim.params import BodyParams
+    run = write_synthetic_run(str(tmp_path / 'bl'), 4.0)
+    cfg = yaml.safe_load(open(os.path.join(run, 'config.yaml')))
+    s = summarize(os.path.join(run, 'bl.mcap'), cfg)
+    length = BodyParams().length
+    assert s['body_length_m'] == length and abs(length - 0.442) < 1e-12  # Table I
+    text = format_summary(s)
+    assert f'({s["mean_speed_mps"] / length:.3f} body lengths/s)' in text

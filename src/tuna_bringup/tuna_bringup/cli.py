@@ -1,9 +1,12 @@
-"""The `tuna` command: run, info, replay, report, sweep, emulator (``./tuna --help``)."""
+"""The `tuna` command: run, info, replay, report, sweep, topic, node, param, emulator
+(``./tuna --help``)."""
 
 import argparse
 import math
 import sys
 from typing import Any, Dict, List, Optional
+
+from tuna_common import constants
 
 from . import config as config_mod
 
@@ -129,31 +132,36 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    from tuna_cpg.cpg import GaitLimits
     reasons = []
-    if not freqs or any(not 0.0 < f <= 8.0 for f in freqs):
-        reasons.append('--frequencies must be in (0, 8] Hz')
-    if not lags or any(not 0.0 <= x <= 1.0 for x in lags):
-        reasons.append('--phase-lags-pi must be in [0, 1]')
+    f_max, lag_max = GaitLimits.max_frequency_hz, GaitLimits.max_phase_lag_rad / math.pi
+    if not freqs or any(not 0.0 < f <= f_max for f in freqs):
+        reasons.append(f'--frequencies must be in (0, {f_max:g}] Hz')
+    if not lags or any(not 0.0 <= x <= lag_max for x in lags):
+        reasons.append(f'--phase-lags-pi must be in [0, {lag_max:g}]')
     if a.duration <= 0.0:
         reasons.append('--duration must be positive')
-    steps = 0.01 / a.dt if math.isfinite(a.dt) and a.dt > 0.0 else 0.0
+    period = 1.0 / sweep.SweepConfig.control_rate
+    steps = period / a.dt if math.isfinite(a.dt) and a.dt > 0.0 else 0.0
     if not (1e-4 <= a.dt <= 0.0025 and abs(steps - round(steps)) < 1e-6):
-        reasons.append('--dt must divide the 10 ms control period and lie in [0.0001, 0.0025] s '
-                       '(the EM joints are unstable at 5 ms)')
-    if a.bus_voltage is not None and a.bus_voltage <= 0.0:
-        reasons.append('--bus-voltage must be positive')
-    if any(abs(x) > 0.6 for x in amps):
-        reasons.append('--amplitudes beyond the 0.6 rad joint stop')
+        reasons.append(f'--dt must divide the {period * 1e3:g} ms control period and lie in '
+                       '[0.0001, 0.0025] s (the EM joints are unstable at 5 ms)')
+    v_lo, v_hi = constants.BUS_VOLTAGE_RANGE_V
+    if a.bus_voltage is not None and not v_lo <= a.bus_voltage <= v_hi:
+        reasons.append(f'--bus-voltage must be in [{v_lo:g}, {v_hi:g}] V')
+    if any(abs(x) > constants.JOINT_STOP_RAD for x in amps):
+        reasons.append(f'--amplitudes beyond the {constants.JOINT_STOP_RAD:g} rad joint stop')
     from tuna_sim.params import FishParams
     params = FishParams().with_fin_joint(a.fin)
-    body = sum(seg.length for seg in params.body.segments())
+    body = params.body.length
     if not (math.isfinite(a.tank_length) and a.tank_length > body):
         reasons.append(f'--tank-length must be longer than the fish ({body:.3f} m)')
     if reasons:
         print('error: ' + '; '.join(reasons), file=sys.stderr)
         return 2
     cfg = sweep.SweepConfig(duration=a.duration, dt=a.dt, joints=a.joints, env=a.env,
-                            bus_voltage=a.bus_voltage if a.bus_voltage is not None else 13.5,
+                            bus_voltage=(a.bus_voltage if a.bus_voltage is not None
+                                         else sweep.SweepConfig.bus_voltage),
                             amplitudes=amps, controller_mode=a.controller_mode,
                             tank_length=a.tank_length, params=params)
     t0 = time.monotonic()
@@ -185,13 +193,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='tuna', description='The tuna robot-fish workspace.')
     sub = p.add_subparsers(dest='command', required=True)
 
+    d = config_mod.load_yaml(config_mod.default_config_path())  # the defaults, for the help
+    dg, ds = d['gait'], d['sim']
+
+    def listed(xs) -> str:
+        return ','.join(f'{x:g}' for x in xs)
+
     r = sub.add_parser('run', help='run the graph (simulator or fish), record it, summarise')
     r.add_argument('--config', help='YAML file overriding the defaults')
-    r.add_argument('--duration', type=float, help='simulated seconds (default 10)')
-    r.add_argument('--frequency', type=float, help='swing frequency, Hz')
-    r.add_argument('--phase-lag-pi', type=float, help='phase lag between joints, units of pi')
-    r.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad)')
-    r.add_argument('--offsets', help='joint zero offsets O1,O2,O3 (rad)')
+    r.add_argument('--duration', type=float,
+                   help=f'simulated seconds (default {d["duration"]:g})')
+    r.add_argument('--frequency', type=float,
+                   help=f'swing frequency, Hz (default {dg["frequency"]:g})')
+    r.add_argument('--phase-lag-pi', type=float, help='phase lag between joints, units of pi '
+                   f'(default {dg["phase_lag_pi"]:g})')
+    r.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad; default '
+                   f'{listed(dg["amplitudes"])}; |offset| + amplitude <= '
+                   f'{config_mod.JOINT_LIMIT:g})')
+    r.add_argument('--offsets', help='joint zero offsets O1,O2,O3 (rad; default '
+                   f'{listed(dg["offsets"])})')
     r.add_argument('--drive-mode', choices=config_mod.DRIVE_MODES)
     r.add_argument('--backend', choices=config_mod.BACKENDS)
     r.add_argument('--port', help='serial device of the hbridge backend')
@@ -204,7 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--env', choices=config_mod.ENVS)
     r.add_argument('--fin', choices=config_mod.FIN_JOINTS,
                    help='caudal fin: rigid, or passive on a spring-damper joint')
-    r.add_argument('--bus-voltage', type=float, help='H-bridge supply, V')
+    r.add_argument('--bus-voltage', type=float,
+                   help='H-bridge supply, V (default {:g}; {:g} to {:g})'.format(
+                       ds['bus_voltage'], *constants.BUS_VOLTAGE_RANGE_V))
     r.add_argument('--timing', choices=config_mod.TIMINGS)
     r.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES)
     r.add_argument('--estimator', choices=config_mod.ESTIMATORS)
@@ -245,8 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument('--env', choices=config_mod.ENVS, default='water')
     sw.add_argument('--fin', choices=config_mod.FIN_JOINTS, default='rigid',
                     help='caudal fin: rigid, or passive on a spring-damper joint')
-    sw.add_argument('--bus-voltage', type=float, help='H-bridge supply, V (default 13.5)')
-    sw.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad; default Fig. 17)')
+    sw.add_argument('--bus-voltage', type=float, help='H-bridge supply, V (default '
+                    f'{constants.BUS_VOLTAGE_V:g})')
+    sw.add_argument('--amplitudes', help='joint amplitudes A1,A2,A3 (rad; default Fig. 17: '
+                    f'{listed(constants.FIG17_AMPLITUDES_RAD)})')
     sw.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES,
                     default='open_loop', help='em joints: joint controller mode')
     sw.add_argument('--tank-length', type=float, default=1.5,
@@ -255,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument('--out', required=True, help='CSV file')
     sw.add_argument('--plot', action='store_true', help='also write FILE.png (matplotlib)')
     sw.set_defaults(func=cmd_sweep)
+
+    from .introspect import add_parsers as add_introspection
+    add_introspection(sub)   # topic, node, param
 
     # The board emulator keeps its own options (tuna_sim.emulator); main() hands them over.
     sub.add_parser('emulator', add_help=False,

@@ -7,6 +7,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 from rclpy.serialization import deserialize_message
+from tuna_sim.params import BodyParams
 
 from .analysis import fit_swing, mean_speed, phase_lag, second_half
 from .bagfile import RecordingInfo, RecordingReader
@@ -109,6 +110,9 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
         span = (s.last_ns - s.first_ns) / 1e9 if s.count > 1 else 0.0
         out['rates_hz'][t] = (s.count - 1) / span if span > 0 else 0.0
     out['mean_speed_mps'] = float('nan')
+    # The model's own length (the straight chain, head tip to fin tip).
+    fin_joint = cfg.get('sim', {}).get('fin_joint', 'rigid')
+    out['body_length_m'] = BodyParams(fin_joint=fin_joint).length
     if d.odom_t.size:
         h = second_half(d.odom_t)
         out['mean_speed_mps'] = mean_speed(d.odom_t[h], d.odom_xy[h, 0], d.odom_xy[h, 1])
@@ -151,7 +155,8 @@ def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
     lines.append(f'duration          {s["duration_s"]:.2f} s ({s["time_source"]} time)')
     sp = s.get('mean_speed_mps', float('nan'))
     lines.append(f'mean speed        {sp:.4f} m/s over the second half'
-                 + (f' ({sp / 0.45:.3f} body lengths/s)' if sp == sp else ''))
+                 + (f' ({sp / s["body_length_m"]:.3f} body lengths/s)'
+                    if sp == sp and 'body_length_m' in s else ''))
     if 'sim_real_time_factor' in s:
         lines.append(f'simulator speed   {s["sim_real_time_factor"]:.2f}x real time in the graph'
                      + (f', physics alone {s["sim_physics_real_time_factor"]:.0f}x'

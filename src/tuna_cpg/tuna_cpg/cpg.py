@@ -40,6 +40,7 @@ from typing import Optional, Union
 
 import numpy as np
 
+from tuna_common.constants import JOINT_STOP_RAD
 from tuna_cpg.heading import bias_limits, HeadingController, HeadingControllerConfig, wrap_angle
 
 __all__ = [
@@ -63,8 +64,8 @@ class GaitLimits:
     n_joints: int = 3
     max_frequency_hz: float = 8.0
     max_phase_lag_rad: float = math.pi
-    amplitude_limit_rad: float = 0.6
-    joint_limit_rad: float = 0.6
+    amplitude_limit_rad: float = JOINT_STOP_RAD
+    joint_limit_rad: float = JOINT_STOP_RAD
 
 
 @dataclass(frozen=True)
@@ -184,10 +185,10 @@ class CpgConfig:
 
     n_joints: int = 3
     convergence_time_s: float = 0.5
-    joint_limit_rad: float = 0.6
-    amplitude_limit_rad: float = 0.6
-    max_frequency_hz: float = 8.0
-    max_phase_lag_rad: float = math.pi
+    joint_limit_rad: float = JOINT_STOP_RAD
+    amplitude_limit_rad: float = JOINT_STOP_RAD
+    max_frequency_hz: float = GaitLimits.max_frequency_hz
+    max_phase_lag_rad: float = GaitLimits.max_phase_lag_rad
     coupling_weight: Optional[float] = None
     coupling_amplitude_floor_rad: float = 0.1
     max_substep_s: float = 5e-3

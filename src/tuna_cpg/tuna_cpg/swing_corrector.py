@@ -45,6 +45,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from tuna_common.constants import FIG17_AMPLITUDES_RAD
 from tuna_cpg.cpg import JointReferenceSample
 
 __all__ = ['SwingCorrectorConfig', 'SwingCorrector', 'complex_to_real', 'real_to_complex']
@@ -94,7 +95,7 @@ class SwingCorrectorConfig:
     min_amplitude_rad: float = 0.005
     prior: Dict[float, list] = field(default_factory=dict)
     correction_prior: Dict[float, list] = field(default_factory=dict)
-    nominal_amplitudes: tuple = (0.26, 0.26, 0.12)
+    nominal_amplitudes: tuple = FIG17_AMPLITUDES_RAD
     gap_periods: float = 2.5
 
     def validate(self) -> List[str]:

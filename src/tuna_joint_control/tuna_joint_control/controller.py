@@ -49,6 +49,7 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Optional, Protocol, Union
 
+from tuna_common.constants import BUS_VOLTAGE_V, CONTROL_RATE_HZ, JOINT_STOP_RAD
 from tuna_joint_control.estimator import FastSwingEstimator, FftSwingEstimator, SwingEstimate
 from tuna_joint_control.pid import Pid, PidGains, validate_gains
 
@@ -139,7 +140,7 @@ class JointControllerConfig:
     estimator: str = 'fast'
     swing_loop: str = 'joint'
     servo: ServoGains = field(default_factory=ServoGains)
-    bus_voltage: float = 13.5
+    bus_voltage: float = BUS_VOLTAGE_V
     stale_timeout_s: float = 0.1
     velocity_filter_tau_s: float = 0.005
     amplitude_pid: Optional[PidGains] = None
@@ -149,10 +150,10 @@ class JointControllerConfig:
     max_plant_phase_rad: float = math.pi / 3
     max_amplitude_correction_rad: float = 0.3
     max_offset_correction_rad: float = 0.2
-    joint_limit_rad: float = 0.6
+    joint_limit_rad: float = JOINT_STOP_RAD
     correction_smoothing_s: float = 0.05
     resume_ramp_s: float = 0.02
-    sample_rate_hz: float = 100.0
+    sample_rate_hz: float = CONTROL_RATE_HZ
     fft_samples: int = 1024
     fft_hop: Optional[int] = None
     fast_periods: int = 1

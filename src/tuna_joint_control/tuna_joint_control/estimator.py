@@ -43,6 +43,7 @@ import math
 from typing import Deque, Optional
 
 import numpy as np
+from tuna_common.constants import CONTROL_RATE_HZ
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ class _EstimatorBase:
 class FftSwingEstimator(_EstimatorBase):
     """Group-wise FFT swing estimator ('paper' mode); see the module docstring."""
 
-    def __init__(self, sample_rate_hz: float = 100.0, n_samples: int = 1024,
+    def __init__(self, sample_rate_hz: float = CONTROL_RATE_HZ, n_samples: int = 1024,
                  hop: Optional[int] = None, min_frequency_hz: float = 0.3,
                  min_amplitude: float = 1e-3, stable_updates: int = 3,
                  amplitude_tolerance: float = 0.02, offset_tolerance: float = 2e-3,

@@ -20,7 +20,7 @@ from typing import List, Optional, Sequence, Tuple
 
 from . import protocol as p
 
-GRAVITY = 9.80665
+from tuna_common.constants import GRAVITY
 GYRO_LSB = p.GYRO_LSB_DPS * math.pi / 180.0   # rad/s per count (MPU6050 +-500 dps)
 ACCEL_LSB = p.ACCEL_LSB_G * GRAVITY            # m/s^2 per count (MPU6050 +-2 g)
 

@@ -29,7 +29,7 @@ from tuna_joint_control import protocol as p
 
 from .simulator import FishSimulator
 
-GRAVITY = 9.80665  # m/s^2
+from tuna_common.constants import GRAVITY
 HEARTBEAT_PERIOD_S = 0.1
 ERROR_HOLDOFF_S = 0.1
 _DEG = math.pi / 180.0

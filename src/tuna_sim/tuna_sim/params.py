@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Tuple, Union
 
+from tuna_common.constants import BUS_VOLTAGE_V, JOINT_STOP_RAD
+
 # Latency between the joint sample a coil command is computed from and the command taking
 # effect at the H-bridge (s). Measured on the hbridge path (bench/bench_bridge.py: command in
 # to frame out 1.6 ms median, plus the board's 1 ms tick); the lockstep simulator applies the
@@ -157,7 +159,7 @@ class BodyParams:
     fin_joint: str = 'rigid'
     fin_stiffness: float = 0.2
     fin_damping: float = 0.001
-    fin_stop: float = 0.6
+    fin_stop: float = JOINT_STOP_RAD
     fin_k_stop: float = 5.0
     fin_c_stop: float = 0.01
 
@@ -177,6 +179,11 @@ class BodyParams:
     def segments(self) -> Tuple[Segment, ...]:
         """All bodies in chain order: head, links 1..n, fin."""
         return (self.head,) + self.tail_links() + (self.fin,)
+
+    @property
+    def length(self) -> float:
+        """Body length (m): the straight chain from the head's tip to the fin's tip."""
+        return sum(seg.length for seg in self.segments())
 
 
 @dataclass(frozen=True)
@@ -301,11 +308,11 @@ class EMJointParams:
     theta_sat: float = math.radians(20.0)
     burst_coil2: float = 0.6
     i_max: float = 6.0
-    v_bus: float = 13.5
+    v_bus: float = BUS_VOLTAGE_V
     viscous: float = 0.0734
     coulomb: float = 0.0034
     w_coulomb: float = 0.05
-    theta_stop: float = 0.6
+    theta_stop: float = JOINT_STOP_RAD
     k_stop: float = 100.0
     c_stop: float = 0.2
     current_limit_tau: float = 0.001

@@ -49,7 +49,7 @@ from .node_params import problems as sim_problems, SIM
 from .params import FishParams
 from .simulator import FishSimulator
 
-GRAVITY = 9.80665  # m/s^2, what a level accelerometer reads on z
+from tuna_common.constants import GRAVITY  # what a level accelerometer reads on z
 # Lockstep: a step still unanswered after this much wall time is reported (with the joints that
 # have not answered). Nothing is published again: the streams are transient local
 # (tuna_common.qos), so a reader that matched late still gets the step, and a resend would

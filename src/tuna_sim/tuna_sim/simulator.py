@@ -54,6 +54,7 @@ import os
 from typing import Callable, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from tuna_common.constants import BUS_VOLTAGE_V
 
 from . import fastmodel
 from .joints import EMJoints, held_prescription, Prescription
@@ -623,7 +624,7 @@ class FishSimulator:
         return self.sensors.measure(self.t, q[3:3 + self.n], float(w), acc, q[:3], twist)
 
 
-def pd_servo(kp: float, kd: float, v_bus: float = 13.5
+def pd_servo(kp: float, kd: float, v_bus: float = BUS_VOLTAGE_V
              ) -> Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Helper PD position servo on voltage: V = clip(kp (ref - th) + kd (refdot - thd))."""
     def ctrl(ref: np.ndarray, refdot: np.ndarray, th: np.ndarray, thd: np.ndarray

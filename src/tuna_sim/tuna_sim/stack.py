@@ -15,6 +15,7 @@ import math
 from typing import Any, Callable, List, Optional, Sequence
 
 import numpy as np
+from tuna_common.constants import BUS_VOLTAGE_V
 
 
 @dataclass
@@ -43,7 +44,8 @@ class ControlStack:
 
     @classmethod
     def build(cls, command: Any, controller_mode: str = 'open_loop', estimator: str = 'fast',
-              bus_voltage: float = 13.5, n_joints: int = 3, convergence_time_s: float = 0.5,
+              bus_voltage: float = BUS_VOLTAGE_V, n_joints: int = 3,
+              convergence_time_s: float = 0.5,
               config: Optional[Callable[[int], Any]] = None,
               corrector: Any = 'auto', env: str = 'water') -> 'ControlStack':
         """The graph's defaults: closed_loop uses the cpg node's gait corrector (with the

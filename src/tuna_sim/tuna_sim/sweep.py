@@ -20,7 +20,7 @@ Figures per cell, over the second half of the run [T/2, T] (samples at the contr
   strouhal           f * (fin-tip lateral peak-to-peak) / speed_mps
   power_w            mean electrical input power sum V_k i_k (W), from the integrated energy;
                      NaN for ideal joints (no coils)
-  cost_of_transport  power_w / (m g speed_mps) (m: robot mass, g = 9.81 m/s^2)
+  cost_of_transport  power_w / (m g speed_mps) (m: robot mass, g: standard gravity)
   tank_speed_mps     a tank trial from rest (water; NaN in air): s / t at the first sample
                      where the CoM has gone s >= tank_length - body_length from its start
                      (tail at one wall, nose at the other), else at the run's end; the paper
@@ -41,17 +41,18 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
+from tuna_common import constants
 
 from .joints import travelling_wave
 from .params import COMMAND_DELAY_S, FishParams
 from .simulator import FishSimulator
 from .stack import ControlStack
 
-G = 9.81
+G = constants.GRAVITY
 COLUMNS = ('frequency_hz', 'phase_lag_pi', 'speed_mps', 'speed_bl_s', 'amplitude1_rad',
            'amplitude2_rad', 'amplitude3_rad', 'phase_lag12_pi', 'phase_lag23_pi',
            'swing_factor', 'strouhal', 'power_w', 'cost_of_transport', 'tank_speed_mps')
-FIG17_AMPLITUDES = (0.26, 0.26, 0.12)
+FIG17_AMPLITUDES = constants.FIG17_AMPLITUDES_RAD
 TANK_LENGTH = 1.5  # m: the glass tank of the paper's Table III (1.5 x 0.5 x 0.5 m)
 
 
@@ -68,12 +69,12 @@ class SweepConfig:
     duration: float = 10.0
     joints: str = 'ideal'
     env: str = 'water'
-    bus_voltage: float = 13.5
+    bus_voltage: float = constants.BUS_VOLTAGE_V
     amplitudes: Tuple[float, ...] = FIG17_AMPLITUDES
     offsets: Optional[Tuple[float, ...]] = None
     drive_mode: str = 'cruise'
     dt: float = 0.002
-    control_rate: float = 100.0
+    control_rate: float = constants.CONTROL_RATE_HZ
     ramp: float = 0.5
     controller_mode: str = 'open_loop'
     estimator: str = 'fast'
