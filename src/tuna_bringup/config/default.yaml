@@ -1,5 +1,7 @@
 # Default run of `tuna run` (every key can be overridden by --config FILE and by flags).
-# Units: SI and radians.
+# Units: SI and radians. The user's view of the cores' own defaults (tuna_common/constants.py,
+# the nodes' node_params.py tables, the cores' dataclasses): test_config.py checks every key
+# against its owner. Ranges are the nodes' own: `tuna run` refuses what a node would.
 name: ''              # run folder under runs/; empty: a time stamp
 runs_dir: runs
 duration: 10.0        # s of simulated time
