@@ -5,7 +5,8 @@ list`` and ``ros2 param list | get | set``, through rclpy's graph API and the no
 services. Names without a leading '/' are taken in the namespace (default /tuna). Each waits
 up to ``--timeout`` for the graph to be discovered; a graph, topic or node that is not there
 gets one line on stderr and exit 1, never a hang. ``echo`` and ``hz`` print as they go and stop
-on Ctrl-C, or by themselves after ``--duration`` (and ``echo --once``).
+on Ctrl-C, or by themselves ``--duration`` after their subscription matched (and ``echo
+--once``).
 
 The formatting below is ROS-free (plain values in, text out) so it is tested on its own.
 """
@@ -174,10 +175,14 @@ def _subscription_qos(session: Session, topic: str):
 
 def _stream(session: Session, topic: str, on_message, duration: Optional[float],
             done=lambda: False) -> None:
+    """Subscribe and spin; ``duration`` counts from when the subscription has matched a
+    publisher (discovery alone can take seconds)."""
     from .msgdefs import message_class
     type_name = session.topic_type(topic)
-    session.node.create_subscription(message_class(type_name), topic, on_message,
-                                     _subscription_qos(session, topic))
+    sub = session.node.create_subscription(message_class(type_name), topic, on_message,
+                                           _subscription_qos(session, topic))
+    session.wait_for(f'no publisher of {topic} matched',
+                     lambda: sub.get_publisher_count() > 0)
     end = time.monotonic() + duration if duration else math.inf
     while time.monotonic() < end and not done():
         session.spin(min(0.1, max(0.0, end - time.monotonic())), done)
@@ -366,7 +371,8 @@ def add_parsers(sub) -> None:
         p = ts.add_parser(verb, help=what)
         p.add_argument('topic', help='topic name (relative: in the namespace)')
         p.add_argument('--duration', type=_positive, metavar='S',
-                       help='stop after S s of wall time (default: Ctrl-C)')
+                       help='stop S s of wall time after the subscription matched '
+                       '(default: Ctrl-C)')
         if verb == 'echo':
             p.add_argument('--once', action='store_true', help='stop after one message')
         else:
