@@ -67,11 +67,12 @@ def test_recording_opens_with_rosbags_at_expected_rates(default_run):
                 msg = store.deserialize_cdr(raw, conn.msgtype)
                 stamps.setdefault(conn.topic, []).append(
                     msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-    # 3 s at 100 Hz of simulated time: steps 0..300.
-    for t in RATE_100:
-        assert 295 <= counts[t] <= 302, (t, counts[t])
-    odom_t = stamps['/tuna/odom']
-    assert abs(odom_t[-1] - 3.0) < 0.011 and abs(odom_t[1] - odom_t[0] - 0.01) < 1e-9
+    # 3 s at 100 Hz of simulated time: steps 0..300, each once, each answered once; lockstep
+    # loses nothing and repeats nothing. /tf: one message per step (the state publisher).
+    for t in RATE_100 + ['/tf']:
+        assert counts[t] == 301, (t, counts[t])
+    odom_ns = [round(t * 1e9) for t in stamps['/tuna/odom']]
+    assert odom_ns == [k * 10_000_000 for k in range(301)]
 
 
 def test_recording_opens_with_mcap_ros2_support(default_run):
