@@ -1,6 +1,9 @@
-"""The serial codec (ROS-free): round trips, CRC, resynchronisation, sequence gaps, clock map."""
+"""The serial codec (ROS-free): round trips, CRC, resynchronisation, v1 frames, sequence
+rules, the documentation against the code, clock map."""
 
 import math
+import os
+import re
 import struct
 
 import pytest
@@ -12,8 +15,33 @@ def _telemetry(t_us=123456, hall=(2048, 2100, 1990)):
                        p.STATUS_COILS_ENABLED, 77)
 
 
-def test_crc_matches_the_ccitt_false_check_value():
+def test_crc16_of_v1_matches_the_ccitt_false_check_value():
     assert p.crc16(b'123456789') == 0x29B1
+
+
+def _crc32c_bitwise(data: bytes) -> int:
+    """CRC-32C one bit at a time from the generator's normal form, no table."""
+    crc = 0xFFFFFFFF
+    for b in data:
+        for k in range(8):   # reflected: least significant bit first
+            top = (crc >> 31) ^ (b >> k & 1)
+            crc = (crc << 1) & 0xFFFFFFFF
+            if top:
+                crc ^= 0x1EDC6F41
+    return int(f'{crc:032b}'[::-1], 2) ^ 0xFFFFFFFF
+
+
+def test_crc32c_matches_the_catalogue_and_rfc_3720_vectors():
+    assert p.crc32c(b'123456789') == 0xE3069283   # the catalogue's check value
+    # iSCSI (RFC 3720, B.4): 32 bytes of zeros, of ones, ascending, descending.
+    assert p.crc32c(bytes(32)) == 0x8A9136AA
+    assert p.crc32c(b'\xff' * 32) == 0x62A8AB43
+    assert p.crc32c(bytes(range(32))) == 0x46DD794E
+    assert p.crc32c(bytes(range(31, -1, -1))) == 0x113FDB5C
+    for n in (0, 1, 5, 39, 250):
+        data = bytes((7 * k + 3) % 256 for k in range(n))
+        assert p.crc32c(data) == _crc32c_bitwise(data)
+    assert p.CHECK.size == 4 and p.CHECK.func is p.crc32c
 
 
 @pytest.mark.parametrize('msg', [
@@ -23,6 +51,7 @@ def test_crc_matches_the_ccitt_false_check_value():
     p.Heartbeat(2 ** 32 - 1, 2),
     p.Config(500, 50, 12.0, 6.0, False),
     p.ErrorReport(p.ERR_BAD_CRC, 17, 3),
+    p.Hello(0xDEADBEEF, p.ROLE_BOARD),
 ])
 def test_every_message_round_trips(msg):
     frame = p.encode(msg, seq=65535)
@@ -40,10 +69,13 @@ def test_config_ack_uses_the_config_layout():
 def test_frame_layout_is_the_documented_one():
     frame = p.encode(p.Heartbeat(0x01020304, 1), seq=0x0A0B)
     assert frame[:2] == b'\xa5\x5a'
-    assert frame[2:7] == bytes([1, p.MSG_HEARTBEAT, 5, 0x0B, 0x0A])
+    assert frame[2:7] == bytes([2, p.MSG_HEARTBEAT, 5, 0x0B, 0x0A])
     assert frame[7:12] == bytes([4, 3, 2, 1, 1])
-    assert struct.unpack('<H', frame[12:])[0] == p.crc16(frame[2:12])
-    assert len(frame) == p.OVERHEAD + 5
+    assert struct.unpack('<I', frame[12:])[0] == _crc32c_bitwise(frame[2:12])
+    assert len(frame) == 16 == p.OVERHEAD + 5
+    hello = p.encode(p.Hello(0x11223344, p.ROLE_BOARD), seq=0)
+    assert hello[3:5] == bytes([p.MSG_HELLO, 6]) and hello[7:13] == bytes(
+        [2, 1, 0x44, 0x33, 0x22, 0x11])
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf, 40.0])
@@ -60,6 +92,10 @@ def test_invalid_config_is_refused_with_reasons():
 def test_bad_crc_is_counted_and_the_next_frame_still_found():
     a = bytearray(p.encode(_telemetry(1), 0))
     a[12] ^= 0x40
+    for k in (1, 2, 3, 4):   # any damage to the check field itself, too
+        c = bytearray(p.encode(_telemetry(1), 0))
+        c[-k] ^= 0x01
+        assert p.FrameParser().feed(bytes(c)) == []
     b = p.encode(_telemetry(2), 1)
     parser = p.FrameParser()
     got = parser.feed(bytes(a) + b)
@@ -72,11 +108,27 @@ def test_bad_length_and_version_are_counted():
     wrong_len = bytearray(good)
     wrong_len[4] = 9
     wrong_ver = bytearray(good)
-    wrong_ver[2] = 2
+    wrong_ver[2] = 3
     parser = p.FrameParser()
     got = parser.feed(bytes(wrong_len) + bytes(wrong_ver) + good)
     assert len(got) == 1
     assert parser.stats.bad_length == 1 and parser.stats.bad_version == 1
+
+
+def test_a_v1_frame_is_recognised_counted_and_never_delivered():
+    _, payload = p.encode_payload(_telemetry())
+    v1 = p.encode_v1_frame(p.MSG_TELEMETRY, 5, payload)
+    assert v1[2] == 1 and len(v1) == 7 + 34 + 2
+    assert struct.unpack('<H', v1[-2:])[0] == p.crc16(v1[2:-2])
+    damaged = bytearray(v1)
+    damaged[10] ^= 0x04
+    good = p.encode(_telemetry(7), 0)
+    parser = p.FrameParser()
+    got = []
+    for i in range(0, 200, 7):   # in pieces: a v1 candidate waits for its CRC like a v2 one
+        got += parser.feed((v1 + bytes(damaged) + v1 + good)[i:i + 7])
+    assert [f.raw for f in got] == [good]
+    assert parser.stats.v1_frames == 2 and parser.stats.bad_version == 1
 
 
 def test_frames_split_at_every_byte_are_reassembled():
@@ -89,13 +141,86 @@ def test_frames_split_at_every_byte_are_reassembled():
     assert parser.stats.skipped_bytes == 0
 
 
+def _seqs(parser, frames):
+    return [f.seq for fr in frames for f in parser.feed(fr)]
+
+
 def test_sequence_gaps_are_counted_per_id_and_across_the_wrap():
     parser = p.FrameParser()
     seqs = [65534, 65535, 0, 3, 4]
-    for s in seqs:
-        parser.feed(p.encode(p.Heartbeat(0), s))
+    assert _seqs(parser, [p.encode(p.Heartbeat(0), s) for s in seqs]) == seqs
     parser.feed(p.encode(_telemetry(), 9))  # another id: no gap with the heartbeats
     assert parser.stats.seq_gaps == 1 and parser.stats.lost_frames == 2
+
+
+def test_duplicates_and_stale_frames_are_dropped_and_counted():
+    parser = p.FrameParser()
+    hb = [p.encode(p.Heartbeat(s), s) for s in range(8)]
+    tel = p.encode(_telemetry(), 2)   # another id: its own numbering
+    got = _seqs(parser, [hb[5], hb[5], hb[6], hb[4], hb[7], hb[7], tel, hb[2]])
+    assert got == [5, 6, 7, 2]
+    s = parser.stats
+    assert (s.seq_duplicates, s.seq_stale, s.seq_gaps, s.frames) == (2, 2, 0, 4)
+    # Across the wrap: 65535 is older than 1, 2 newer; half the circle ahead is new.
+    parser = p.FrameParser()
+    seqs = (1, 65535, 2, 2 + 0x7FFF, 3 + 0x7FFF + 0x8000)
+    got = _seqs(parser, [p.encode(p.Heartbeat(0), s) for s in seqs])
+    assert got == [1, 2, 2 + 0x7FFF]
+    assert parser.stats.seq_stale == 2 and parser.stats.lost_frames == 0x7FFE
+
+
+def test_a_restarted_sender_is_followed_after_a_run_of_stale_frames():
+    parser = p.FrameParser()
+    _seqs(parser, [p.encode(p.Heartbeat(0), s) for s in (1000, 1001)])
+    # The sender restarts and counts from 0 (its HELLO lost): 0 and 1 are stale, a run of
+    # RESYNC_RUN consecutive ones re-anchors; an isolated old frame does not.
+    old = [p.encode(p.Heartbeat(0), s) for s in (0, 1, 5, 6, 7, 8, 9)]
+    got = _seqs(parser, old)
+    assert p.RESYNC_RUN == 3
+    assert got == [7, 8, 9] and parser.stats.seq_resyncs == 1
+    assert parser.stats.seq_stale == 4 and parser.stats.seq_gaps == 0
+
+
+def test_a_hello_of_a_new_session_restarts_the_numbering():
+    parser = p.FrameParser()
+    hello = [p.encode(p.Hello(sess, p.ROLE_BOARD), seq) for sess, seq in
+             ((7, 0), (7, 0), (7, 1), (9, 0))]
+    frames = [hello[0], p.encode(_telemetry(), 500), hello[1], hello[2],
+              p.encode(_telemetry(), 501), hello[3], p.encode(_telemetry(), 0)]
+    got = [(f.msg_id, f.seq) for fr in frames for f in parser.feed(fr)]
+    assert got == [(p.MSG_HELLO, 0), (p.MSG_TELEMETRY, 500), (p.MSG_HELLO, 1),
+                   (p.MSG_TELEMETRY, 501), (p.MSG_HELLO, 0), (p.MSG_TELEMETRY, 0)]
+    s = parser.stats
+    assert s.sessions == 2 and s.seq_duplicates == 1 and s.seq_stale == 0
+    assert parser.sequence.session == 9
+    parser.reset()
+    assert parser.feed(hello[3]) and parser.stats.sessions == 3
+
+
+def test_a_truncated_check_is_a_weaker_variant_of_the_same_crc():
+    c8 = p.CHECK.truncated(1)
+    assert c8.size == 1 and c8.func(b'123456789') == 0x83
+    frame = p.encode_frame(p.MSG_HEARTBEAT, 0, bytes(5), check=c8)
+    assert len(frame) == p.HEADER_LEN + 5 + 1
+    assert len(p.FrameParser(check=c8).feed(frame)) == 1
+    assert p.FrameParser().feed(frame + bytes(8)) == []
+    with pytest.raises(ValueError):
+        p.CHECK.truncated(5)
+
+
+def test_the_protocol_document_states_what_the_code_does():
+    """docs/protocol.md against protocol.py: version, CRC parameters, message lengths."""
+    path = os.path.join(os.path.dirname(__file__), '..', '..', '..', 'docs', 'protocol.md')
+    with open(path, encoding='utf-8') as f:
+        doc = f.read()
+    assert doc.splitlines()[0] == f'# Serial protocol of the tuna H-bridge board, version ' \
+        f'{p.VERSION}'
+    for value in (p.CRC32C_POLY, p.CRC32C_INIT, p.CRC32C_XOROUT, p.CRC32C_CHECK):
+        assert f'0x{value:08X}' in doc, hex(value)
+    assert f'| 2 | 1 | protocol version, `{p.VERSION}` |' in doc
+    assert f'| 7+N | {p.CHECK_LEN} | CRC-32C' in doc
+    rows = dict(re.findall(r'^\| 0x([0-9A-F]{2}) \| \w+ \| [^|]+ \| (\d+) \|', doc, re.M))
+    assert {int(k, 16): int(v) for k, v in rows.items()} == p.PAYLOAD_LEN
 
 
 def test_clock_map_ignores_delayed_frames_and_unwraps():

@@ -1,21 +1,40 @@
-"""Property-based tests of the frame parser: 10,000 random and mutated byte streams.
+"""Property-based tests of the frame parser: 10,000 random and mutated byte streams, and its
+false acceptance measured at reduced check width.
 
-Properties: no exception escapes; every accepted frame carries a correct CRC; every valid
-frame embedded in noise is found, in order, unless a false frame (a noise header whose CRC
-matches by chance, p = 2^-16) swallowed it.
+Properties: no exception escapes; every accepted frame was sent; every valid frame embedded in
+noise is found, in order, and nothing else; in a mutated stream every frame that survived
+intact is found unless the sequence rules drop it (a copy of a frame already delivered). A
+false frame (a noise header whose 32-bit CRC matches by chance) has probability 2^-32 per false
+candidate: this test examines about 10^5 of them per run. Cut to 8 bits, the same property
+fails at once (test_the_noise_property_fails_at_8_bits): it can tell.
+
+Failing examples are kept: hypothesis' example database is the folder ``hypothesis-db`` next to
+this file, inside the repository, so a failing stream found by any run is replayed first by
+every later run here until it passes (and can be committed for CI). A failure found in CI
+(``print_blob`` prints its blob; the falsifying example is printed) becomes an explicit
+``@example`` below, which a clean clone replays.
 """
 
-from hypothesis import example, given, HealthCheck, settings, strategies as st
+import os
+import random
+
+from hypothesis import example, given, HealthCheck, Phase, settings, strategies as st
+from hypothesis.database import DirectoryBasedExampleDatabase
+import pytest
 from tuna_joint_control import protocol as p
 
+DB = DirectoryBasedExampleDatabase(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                                'hypothesis-db'))
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow],
-                derandomize=False, database=None)
+                derandomize=False, database=DB, print_blob=True)
+CHECK8 = p.CHECK.truncated(1)
 
 
-def _check_accepted(frames):
+def _check_accepted(frames, check=p.CHECK):
     for f in frames:
-        assert p.crc16(f.raw[2:-2]) == int.from_bytes(f.raw[-2:], 'little')
-        assert f.raw[:2] == p.START
+        assert check.func(f.raw[2:-check.size]) == int.from_bytes(f.raw[-check.size:],
+                                                                  'little')
+        assert f.raw[:2] == p.START and f.raw[2] == p.VERSION
         assert len(f.payload) == p.PAYLOAD_LEN[f.msg_id]
         f.message()  # decodes
 
@@ -31,6 +50,8 @@ messages = st.one_of(
               st.integers(0, 65535), st.integers(0, 65535), st.integers(0, 65535)),
     st.builds(p.CoilCommand, st.tuples(*[st.floats(-32.0, 32.0)] * 3),
               st.tuples(*[st.booleans()] * 3), st.integers(0, 1)),
+    # Few sessions, so a HELLO sometimes continues its session and sometimes starts a new one.
+    st.builds(p.Hello, st.integers(0, 2), st.integers(0, 1)),
 )
 # Noise biased towards the start bytes and plausible headers, so false starts are common.
 noise = st.lists(st.one_of(st.binary(max_size=40), st.just(p.START),
@@ -40,47 +61,80 @@ noise = st.lists(st.one_of(st.binary(max_size=40), st.just(p.START),
                  max_size=4).map(b''.join)
 
 
-@settings(max_examples=5000, **SETTINGS)
-@given(st.lists(st.tuples(noise, messages, st.integers(0, 65535)), max_size=6), noise,
-       st.integers(1, 64))
-def test_valid_frames_in_noise_are_all_found(parts, tail, chunk):
-    """Every embedded frame is found, in order, except one that a false frame swallowed.
+def _numbered(msgs, first, steps, check=p.CHECK):
+    """Frames of msgs numbered as a sender does: per id from ``first``, +step (gaps when
+    step > 1); also the number of lost frames a receiver should count (a HELLO of a new
+    session restarts the count, as in the protocol)."""
+    last, frames, lost, session, seen = {}, [], 0, None, set()
+    for msg, step in zip(msgs, steps):
+        mid, payload = p.encode_payload(msg)
+        if mid == p.MSG_HELLO and msg.session != session:
+            session, seen = msg.session, set()   # the receiver forgets the numbering
+        seq = (last[mid] + step) % 65536 if mid in last else first
+        if mid in seen:
+            lost += step - 1
+        seen.add(mid)
+        last[mid] = seq
+        frames.append(p.encode_frame(mid, seq, payload, check))
+    return frames, lost
 
-    The noise is biased to plausible headers, so a false header followed by the bytes of a
-    real frame passes the 16-bit CRC with probability 2^-16 per false header (hypothesis
-    found such a stream in one CI run of 5,000 examples). A parser cannot tell that frame
-    from a real one; what must hold is that a sent frame is missing only where an accepted
-    frame that was not sent overlaps it, and that such false frames stay rare."""
+
+def _noise_property(parts, tail, chunk, first, check):
     stream = bytearray()
     sent = []
-    for pre, msg, seq in parts:
-        frame = p.encode(msg, seq)
+    frames, lost = _numbered([m for _, m, _ in parts], first, [s for *_, s in parts], check)
+    for (pre, _, _), frame in zip(parts, frames):
         stream += pre
         sent.append((len(stream), frame))
         stream += frame
     # A stream goes on: padding longer than a frame lets a false start near the end resolve.
     stream += tail + bytes(p.MAX_FRAME)
-    parser = p.FrameParser()
+    parser = p.FrameParser(check=check)
     got = []
     for i in range(0, len(stream), chunk):
         got += parser.feed(bytes(stream[i:i + chunk]))
-    _check_accepted(got)
+    _check_accepted(got, check)
     # Where each accepted frame lies: the parser moves forward, so search from the last end.
     spans, pos = [], 0
     for f in got:
         start = bytes(stream).find(f.raw, pos)
         assert start >= 0
-        spans.append((start, start + len(f.raw), f.raw))
+        spans.append((start, f.raw))
         pos = start + 1
-    found = {(a, raw) for a, _, raw in spans}
-    sent_set = set(sent)
-    false = [(a, b) for a, b, raw in spans if (a, raw) not in sent_set]
-    assert len(false) <= 1, false  # at 2^-16 per false header, two in one stream is a bug
-    for start, frame in sent:
-        if (start, frame) in found:
-            continue
-        end = start + len(frame)
-        assert any(a < end and start < b for a, b in false), (sent, [raw for *_, raw in spans])
+    false = [s for s in spans if s not in sent]
+    assert not false, f'false frames accepted: {false}'
+    assert spans == sent, 'a sent frame was not found'
+    s = parser.stats
+    assert s.seq_duplicates == s.seq_stale == s.seq_resyncs == 0, 'sequence counters'
+    assert s.lost_frames == lost, 'sequence counters'
+
+
+@settings(max_examples=5000, **SETTINGS)
+@given(st.lists(st.tuples(noise, messages, st.integers(1, 3)), max_size=6), noise,
+       st.integers(1, 64), st.integers(0, 65535))
+def test_valid_frames_in_noise_are_all_found_and_nothing_else(parts, tail, chunk, first):
+    """Every embedded frame is found, in order, and no other: every accepted frame was sent.
+
+    The noise is biased to plausible headers; a false header whose candidate passes the check
+    has probability 2^-32 (CRC-32C), so none is allowed. Sequence gaps (step > 1) are counted
+    exactly; nothing here is a duplicate or stale."""
+    _noise_property(parts, tail, chunk, first, p.CHECK)
+
+
+def test_the_noise_property_fails_at_8_bits():
+    """The same property with the check cut to 8 bits: hypothesis finds a false frame (or a
+    real one swallowed by one) within its examples, so the property can fail."""
+
+    @settings(max_examples=3000, deadline=None, derandomize=True, database=None,
+              phases=[Phase.generate], suppress_health_check=[HealthCheck.too_slow])
+    @given(st.lists(st.tuples(noise, messages, st.integers(1, 3)), max_size=6), noise,
+           st.integers(1, 64), st.integers(0, 65535))
+    def at_8_bits(parts, tail, chunk, first):
+        _noise_property(parts, tail, chunk, first, CHECK8)
+
+    with pytest.raises(AssertionError,
+                       match='false frames accepted|was not found|sequence counters'):
+        at_8_bits()
 
 
 def _occurrences(stream: bytes, f: bytes) -> list:
@@ -94,11 +148,13 @@ def _occurrences(stream: bytes, f: bytes) -> list:
 
 @st.composite
 def mutated(draw):
-    frames = [p.encode(draw(messages), draw(st.integers(0, 65535)))
-              for _ in range(draw(st.integers(1, 5)))]
+    n = draw(st.integers(1, 5))
+    msgs = [draw(messages) for _ in range(n)]
+    frames, _ = _numbered(msgs, draw(st.integers(0, 65535)),
+                          [draw(st.integers(1, 3)) for _ in range(n)])
     stream = bytearray(b''.join(frames))
     for _ in range(draw(st.integers(1, 6))):
-        kind = draw(st.sampled_from(['flip', 'insert', 'delete', 'dup']))
+        kind = draw(st.sampled_from(['flip', 'insert', 'delete', 'dup', 'repeat']))
         i = draw(st.integers(0, max(0, len(stream) - 1)))
         if kind == 'flip' and stream:
             stream[i] ^= 1 << draw(st.integers(0, 7))
@@ -108,37 +164,108 @@ def mutated(draw):
             del stream[i:i + draw(st.integers(1, 4))]
         elif kind == 'dup':
             stream[i:i] = stream[i:i + draw(st.integers(1, 12))]
+        elif kind == 'repeat':   # a whole frame again, somewhere (a replayed frame)
+            stream[i:i] = draw(st.sampled_from(frames))
     return frames, bytes(stream)
 
 
-# A CI run's case: a deletion left the third frame's last CRC byte as the fourth's header.
-_SHARED = [b'\xa5Z\x01\x04\x05\x00\x00\x00\x00\x00\x00\x00-Z',
-           b'\xa5Z\x01\x07\x05\x00\x00\x7f{\xef*\x18h\xa5',
-           b'\xa5Z\x01\x04\x05\x01\x00\x00\x00\x00\x00\x00L\xe2']
+def _shared_case():
+    """A CI run's case (found with protocol v1), in v2 frames: a deletion left the third
+    frame's last CRC byte (0xA5) as the fourth's first start byte; the first frame thrice."""
+    hb0, hb1 = p.encode(p.Heartbeat(0), 0), p.encode(p.Heartbeat(0), 1)
+    err = next(f for c in range(65536) for f in [p.encode(p.ErrorReport(0x7F, 0, c), 0)]
+               if f[-1] == p.START[0])
+    return [hb0, hb0, err, hb1, hb0], hb0 * 2 + err + hb1[1:] + hb0
+
+
+def _newer(a: int, b: int) -> bool:
+    """Sequence number a is newer than b (the protocol's window: half the circle ahead)."""
+    return 0 < (a - b) % 65536 < 32768
 
 
 @settings(max_examples=5000, **SETTINGS)
 @given(mutated(), st.integers(1, 64))
-@example(case=([_SHARED[0], _SHARED[0], _SHARED[1], _SHARED[2], _SHARED[0]],
-               _SHARED[0] * 2 + _SHARED[1] + _SHARED[2][1:] + _SHARED[0]), chunk=4)
-def test_mutated_streams_never_raise_nor_pass_a_bad_crc(case, chunk):
+@example(case=_shared_case(), chunk=4)
+def test_mutated_streams_deliver_only_sent_frames_once(case, chunk):
     frames, stream = case
     parser = p.FrameParser()
     got = []
     for i in range(0, len(stream), chunk):
         got += parser.feed(stream[i:i + chunk])
-    # A mutated frame may still be accepted when its CRC happens to match (a 16-bit CRC lets
-    # about 1 in 65536 damaged candidates through); a frame whose CRC is wrong never is.
+    got += parser.feed(bytes(p.MAX_FRAME))   # resolve a candidate that waits for bytes
     _check_accepted(got)
-    # Frames that survived untouched and stand alone are found. A frame that shares bytes
-    # with another intact one does not stand alone (e.g. a deletion made one frame's last
-    # CRC byte the next one's header byte: the parser takes the first, the second is cut).
+    raws = [f.raw for f in got]
+    assert set(raws) <= set(frames), 'a frame that was not sent was accepted'
+    # Where each delivered frame lies (in order), and the HELLO sessions in between.
+    where, pos = [], 0
+    for r in raws:
+        where.append(stream.find(r, pos))
+        pos = where[-1] + 1
+    # Delivered twice only across a HELLO that started a new session (the sender may restart).
+    session, since = None, {}
+    for f in got:
+        if f.msg_id == p.MSG_HELLO and f.message().session != session:
+            session, since = f.message().session, {}
+        assert f.raw not in since, 'a frame was delivered twice within one session'
+        since[f.raw] = True
+    # Frames that survived untouched and stand alone are found, unless the sequence rules
+    # drop them: a frame of the same id not older was delivered before it. A frame that
+    # shares bytes with another intact one does not stand alone (e.g. a deletion made one
+    # frame's last CRC byte the next one's header byte: the parser takes the first).
     intact = [(s, s + len(g)) for g in set(frames) for s in _occurrences(stream, g)]
     for f in frames:
-        alone = any(not any(a < s + len(f) and s < b for a, b in intact
+        for s in _occurrences(stream, f):
+            alone = not any(a < s + len(f) and s < b for a, b in intact
                             if (a, b) != (s, s + len(f)))
-                    for s in _occurrences(stream, f))
-        if alone and f not in [g.raw for g in got]:
-            # Only possible if a corrupted frame right before it still waits for bytes.
-            rest = parser.feed(bytes(p.MAX_FRAME))
-            assert f in [g.raw for g in rest], f
+            if not alone or s in where:
+                continue
+            fid, fseq = f[3], f[5] | f[6] << 8
+            assert any(g.msg_id == fid and not _newer(fseq, g.seq) and w < s
+                       for g, w in zip(got, where)), (f, s)
+
+
+def _false_candidates(n: int, check: p.FrameCheck, seed: int) -> bytes:
+    """n false candidates back to back: a valid header (version, id, its length, sequence
+    numbers increasing per id), then random payload and check bytes."""
+    rng = random.Random(seed)
+    ids = sorted(p.PAYLOAD_LEN)
+    out = bytearray()
+    for k in range(n):
+        mid = rng.choice(ids)
+        length = p.PAYLOAD_LEN[mid]
+        out += p.START + bytes([p.VERSION, mid, length]) + (k % p.SEQ_MOD).to_bytes(2, 'little')
+        out += rng.randbytes(length + check.size)
+    return bytes(out)
+
+
+def measure_false_acceptance(n: int, check: p.FrameCheck, seed: int = 1):
+    """(candidates checked, accepted) by a parser fed n false candidates."""
+    parser = p.FrameParser(check=check)
+    data = _false_candidates(n, check, seed)
+    accepted = 0
+    for i in range(0, len(data), 4096):
+        accepted += len(parser.feed(data[i:i + 4096]))
+    accepted += len(parser.feed(bytes(p.MAX_FRAME)))
+    s = parser.stats
+    assert s.seq_duplicates == s.seq_stale == 0   # every check pass is delivered
+    return s.bad_crc + accepted, accepted
+
+
+def test_false_acceptance_at_8_bits_is_one_in_256():
+    """The parser's logic at reduced width: a candidate passes with probability 2^-width.
+    Measured at 8 bits (40,000 candidates: 156 expected); the same logic at 32 bits gives
+    2^-32 per candidate (docs/protocol.md, bench/bench_protocol.py for 16 and 32 bits)."""
+    checked, accepted = measure_false_acceptance(40_000, CHECK8)
+    expected = checked / 256
+    sd = (checked * (1 / 256) * (255 / 256)) ** 0.5
+    print(f'\n8-bit check: {accepted} of {checked} false candidates accepted '
+          f'({accepted / checked:.2e}; 2^-8 = {1 / 256:.2e})')
+    assert checked >= 40_000
+    assert abs(accepted - expected) < 5 * sd, (accepted, expected)
+
+
+def test_no_false_candidate_passes_the_full_check():
+    """100,000 false candidates at full width: 2.3e-5 acceptances expected, none seen (a
+    fixed seed: the stream is the same on every run)."""
+    checked, accepted = measure_false_acceptance(100_000, p.CHECK)
+    assert checked >= 100_000 and accepted == 0

@@ -1,19 +1,22 @@
-"""Serial protocol of the tuna H-bridge board, version 1 (ROS-free; the spec is docs/protocol.md).
+"""Serial protocol of the tuna H-bridge board, version 2 (ROS-free; the spec is docs/protocol.md).
 
 Frame (little-endian):
 
     offset  size  field
     0       2     start bytes 0xA5 0x5A
-    2       1     protocol version (1)
+    2       1     protocol version (2)
     3       1     message id
     4       1     payload length N (bytes; must equal the fixed length of the message id)
-    5       2     sequence number (uint16, per sender, +1 per frame, wraps)
+    5       2     sequence number (uint16, per sender and message id, +1 per frame, wraps)
     7       N     payload
-    7+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over bytes 2 .. 7+N-1
+    7+N     4     CRC-32C (Castagnoli) over bytes 2 .. 7+N-1
 
 The parser (:class:`FrameParser`) is a byte-stream state machine: it never raises on input,
-counts and drops frames with a bad length, version or CRC and resynchronises one byte after a
-rejected start, so a valid frame that follows (or is embedded in) noise is still found.
+counts and drops candidates with a bad length, version or CRC and resynchronises one byte
+after a rejected start, so a valid frame that follows (or is embedded in) noise is still
+found. It enforces the sequence numbers (:class:`SequenceRules`): duplicates and stale frames
+are dropped and counted, gaps counted. A valid frame of protocol v1 is recognised and counted
+(``v1_frames``), never delivered, so a v2 host can refuse a v1 board by name.
 """
 
 from __future__ import annotations
@@ -21,13 +24,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import struct
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Callable, Dict, List, Optional, Tuple, Union
 
 START = b'\xa5\x5a'
-VERSION = 1
+VERSION = 2
 HEADER_LEN = 7
-CRC_LEN = 2
-OVERHEAD = HEADER_LEN + CRC_LEN
 N_JOINTS = 3
 DEFAULT_BAUD = 921600
 
@@ -39,6 +40,11 @@ MSG_HEARTBEAT = 0x04      # both ways
 MSG_CONFIG = 0x05         # host -> board
 MSG_CONFIG_ACK = 0x06     # board -> host: the configuration now in force
 MSG_ERROR = 0x07          # board -> host
+MSG_HELLO = 0x08          # both ways: version handshake, starts a session (v2)
+
+# Roles in HELLO
+ROLE_HOST = 0
+ROLE_BOARD = 1
 
 # Status flags of the telemetry (uint16)
 STATUS_COILS_ENABLED = 1 << 0   # at least one bridge is driving
@@ -78,16 +84,54 @@ _TRUTH = struct.Struct('<Iffffff')       # t_us, x, y, psi (m, m, rad), vx, vy, 
 _HEART = struct.Struct('<IB')            # sender time us, state
 _CONFIG = struct.Struct('<HHHHB')        # telemetry Hz, watchdog ms, max mV, max mA, truth
 _ERROR = struct.Struct('<BHH')           # code, related sequence, count
+_HELLO = struct.Struct('<BBI')           # protocol version, role, session id
+_HEADER = struct.Struct('<BBBH')         # version, id, length, sequence number
 
 PAYLOAD_LEN: Dict[int, int] = {
     MSG_COIL_COMMAND: _COIL.size, MSG_TELEMETRY: _TELEM.size, MSG_GROUND_TRUTH: _TRUTH.size,
     MSG_HEARTBEAT: _HEART.size, MSG_CONFIG: _CONFIG.size, MSG_CONFIG_ACK: _CONFIG.size,
-    MSG_ERROR: _ERROR.size,
+    MSG_ERROR: _ERROR.size, MSG_HELLO: _HELLO.size,
 }
-MAX_FRAME = OVERHEAD + max(PAYLOAD_LEN.values())
 
 
-def _crc_table() -> List[int]:
+# ---------------------------------------------------------------------- frame checks
+# CRC-32C (Castagnoli; iSCSI, RFC 3720 B.4), the frame check of protocol v2: these four
+# constants are its only definition (the emulator, the bridge and docs/protocol.md use them).
+CRC32C_POLY = 0x1EDC6F41    # generator, normal form (x^32 implied); processed reflected
+CRC32C_INIT = 0xFFFFFFFF
+CRC32C_XOROUT = 0xFFFFFFFF
+CRC32C_CHECK = 0xE3069283   # CRC-32C of b'123456789', the catalogue's check value
+
+
+def _reflect(x: int, bits: int) -> int:
+    return int(f'{x:0{bits}b}'[::-1], 2)
+
+
+def _crc32c_table() -> List[int]:
+    poly = _reflect(CRC32C_POLY, 32)   # 0x82F63B78
+    table = []
+    for b in range(256):
+        c = b
+        for _ in range(8):
+            c = (c >> 1) ^ poly if c & 1 else c >> 1
+        table.append(c)
+    return table
+
+
+_TABLE32C = _crc32c_table()
+
+
+def crc32c(data: bytes) -> int:
+    """CRC-32C: poly 0x1EDC6F41 reflected, init and xor-out 0xFFFFFFFF (table-driven, pure
+    Python; its cost per frame is measured in docs/protocol.md)."""
+    crc = CRC32C_INIT
+    t = _TABLE32C
+    for b in data:
+        crc = t[(crc ^ b) & 0xFF] ^ (crc >> 8)
+    return crc ^ CRC32C_XOROUT
+
+
+def _crc16_table() -> List[int]:
     table = []
     for b in range(256):
         c = b << 8
@@ -97,15 +141,55 @@ def _crc_table() -> List[int]:
     return table
 
 
-_TABLE = _crc_table()
+_TABLE16 = _crc16_table()
 
 
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor)."""
-    t = _TABLE
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor): the frame
+    check of protocol v1, kept only to recognise a v1 peer."""
+    t = _TABLE16
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ t[((crc >> 8) ^ b) & 0xFF]
     return crc
+
+
+@dataclass(frozen=True)
+class FrameCheck:
+    """The check field of a frame: ``size`` bytes (little-endian) holding ``func`` of the
+    bytes it covers (version byte to payload end)."""
+
+    name: str
+    size: int
+    func: Callable[[bytes], int]
+
+    def truncated(self, size: int) -> 'FrameCheck':
+        """The same check cut to its low ``size`` bytes: a weaker variant, only for measuring
+        the parser's false acceptance (tests and bench/bench_protocol.py)."""
+        if not 1 <= size <= self.size:
+            raise ValueError(f'a truncated check needs 1..{self.size} bytes, got {size}')
+        mask = (1 << (8 * size)) - 1
+        return FrameCheck(f'{self.name} low {8 * size} bits', size,
+                          lambda data: self.func(data) & mask)
+
+
+CHECK = FrameCheck('CRC-32C', 4, crc32c)
+CHECK_LEN = CHECK.size
+OVERHEAD = HEADER_LEN + CHECK_LEN
+MAX_FRAME = OVERHEAD + max(PAYLOAD_LEN.values())
+
+# Protocol v1, frozen as it was (docs/protocol.md, "Version 1"): only to recognise a v1 peer.
+V1_VERSION = 1
+V1_CHECK = FrameCheck('CRC-16/CCITT-FALSE', 2, crc16)
+V1_PAYLOAD_LEN: Dict[int, int] = {0x01: 8, 0x02: 34, 0x03: 28, 0x04: 5, 0x05: 9, 0x06: 9,
+                                  0x07: 5}
+
+# Sequence rules (SequenceRules): uint16 numbers; a frame at most SEQ_WINDOW - 1 ahead of the
+# last accepted one of its id is new, anything else not equal to it is stale; RESYNC_RUN
+# consecutive stale frames numbered one after another re-anchor the id (a sender that
+# restarted without a HELLO reaching us).
+SEQ_MOD = 1 << 16
+SEQ_WINDOW = 1 << 15
+RESYNC_RUN = 3
 
 
 class ProtocolError(ValueError):
@@ -197,7 +281,19 @@ class ErrorReport:
     count: int = 0
 
 
-Message = Union[CoilCommand, Telemetry, GroundTruth, Heartbeat, Config, ErrorReport]
+@dataclass
+class Hello:
+    """Both ways (v2): the version handshake. version: the protocol the sender speaks;
+    role: ROLE_HOST or ROLE_BOARD; session: uint32 the sender draws at random on each start
+    (board boot, host connection). A HELLO with a new session resets the receiver's sequence
+    history of that sender."""
+
+    session: int
+    role: int = ROLE_HOST
+    version: int = VERSION
+
+
+Message = Union[CoilCommand, Telemetry, GroundTruth, Heartbeat, Config, ErrorReport, Hello]
 
 
 def _i16(x: float) -> int:
@@ -237,6 +333,10 @@ def encode_payload(msg: Message, msg_id: Optional[int] = None) -> Tuple[int, byt
                                  int(round(msg.max_current * 1000)), int(msg.ground_truth))
     if isinstance(msg, ErrorReport):
         return MSG_ERROR, _ERROR.pack(msg.code, msg.seq & 0xFFFF, min(msg.count, 0xFFFF))
+    if isinstance(msg, Hello):
+        if msg.role not in (ROLE_HOST, ROLE_BOARD) or not 0 <= msg.version <= 255:
+            raise ProtocolError(f'a HELLO needs role 0 or 1 and a version byte, got {msg}')
+        return MSG_HELLO, _HELLO.pack(msg.version, msg.role, msg.session & 0xFFFFFFFF)
     raise ProtocolError(f'cannot encode {type(msg).__name__}')
 
 
@@ -260,15 +360,29 @@ def decode_payload(msg_id: int, payload: bytes) -> Message:
         return Config(hz, wd, mv / 1000.0, ma / 1000.0, bool(gt))
     if msg_id == MSG_ERROR:
         return ErrorReport(*_ERROR.unpack(payload))
+    if msg_id == MSG_HELLO:
+        version, role, session = _HELLO.unpack(payload)
+        return Hello(session, role, version)
     raise ProtocolError(f'unknown message id 0x{msg_id:02x}')
 
 
-def encode_frame(msg_id: int, seq: int, payload: bytes) -> bytes:
-    """One frame around a payload (the payload length is not checked against the id)."""
+def encode_frame(msg_id: int, seq: int, payload: bytes, check: FrameCheck = CHECK) -> bytes:
+    """One frame around a payload (the payload length is not checked against the id).
+
+    ``check`` other than CHECK makes a frame of a weaker variant (tests only)."""
+    return _frame(VERSION, check, msg_id, seq, payload)
+
+
+def encode_v1_frame(msg_id: int, seq: int, payload: bytes) -> bytes:
+    """A frame of protocol v1 (CRC-16), as a v1 board sends it: for tests of the refusal."""
+    return _frame(V1_VERSION, V1_CHECK, msg_id, seq, payload)
+
+
+def _frame(version: int, check: FrameCheck, msg_id: int, seq: int, payload: bytes) -> bytes:
     if len(payload) > 255:
         raise ProtocolError('payload longer than 255 bytes')
-    body = struct.pack('<BBBH', VERSION, msg_id, len(payload), seq & 0xFFFF) + payload
-    return START + body + struct.pack('<H', crc16(body))
+    body = _HEADER.pack(version, msg_id, len(payload), seq & 0xFFFF) + payload
+    return START + body + check.func(body).to_bytes(check.size, 'little')
 
 
 def encode(msg: Message, seq: int, msg_id: Optional[int] = None) -> bytes:
@@ -294,39 +408,99 @@ class Frame:
 class LinkStats:
     """Counters of one receiving end (all monotonic)."""
 
-    frames: int = 0
+    frames: int = 0          # frames delivered
     bytes: int = 0
-    bad_crc: int = 0
+    bad_crc: int = 0         # complete candidates whose check failed
     bad_length: int = 0
-    bad_version: int = 0
+    bad_version: int = 0     # a version byte that is neither ours nor a valid v1 frame
+    v1_frames: int = 0       # valid frames of protocol v1 (CRC-16 correct): a v1 peer
     unknown_id: int = 0
     skipped_bytes: int = 0   # bytes discarded while hunting for a start
-    seq_gaps: int = 0        # events where the sequence number jumped
+    seq_duplicates: int = 0  # dropped: the sequence number of the last accepted frame again
+    seq_stale: int = 0       # dropped: older than the last accepted frame of that id
+    seq_gaps: int = 0        # events where the sequence number jumped ahead
     lost_frames: int = 0     # frames missing according to the sequence numbers
+    seq_resyncs: int = 0     # ids re-anchored after RESYNC_RUN consecutive stale frames
+    sessions: int = 0        # HELLOs that started a new session of the peer
     per_id: Dict[int, int] = field(default_factory=dict)
 
     def as_dict(self) -> Dict[str, int]:
         return {k: v for k, v in self.__dict__.items() if k != 'per_id'}
 
 
+class SequenceRules:
+    """The sequence rules of a receiver, per message id of one sender (uint16, wrapping).
+
+    Against the last accepted number L of the frame's id, a frame numbered s with
+    d = (s - L) mod 2^16 is: d = 0 a duplicate, dropped; 0 < d < 2^15 new, accepted, and
+    d > 1 a gap of d - 1 lost frames; otherwise stale (sent before L), dropped. The first
+    frame of an id anchors it. RESYNC_RUN stale frames of one id numbered one after another
+    re-anchor it at the last of them (a sender that restarted and whose HELLO was lost). A
+    HELLO with a session other than the peer's last one clears all of it first (a new session:
+    the sender counts from anew).
+    """
+
+    def __init__(self, stats: LinkStats) -> None:
+        self.stats = stats
+        self.session: Optional[int] = None
+        self._last: Dict[int, int] = {}
+        self._run: Dict[int, Tuple[int, int]] = {}   # id -> (last stale seq, run length)
+
+    def reset(self) -> None:
+        self.session = None
+        self._last.clear()
+        self._run.clear()
+
+    def admit(self, msg_id: int, seq: int, session: Optional[int] = None) -> bool:
+        """True if the frame is to be delivered; counts what it is. ``session``: of a HELLO."""
+        s = self.stats
+        if session is not None and session != self.session:
+            self.reset()
+            self.session = session
+            s.sessions += 1
+        last = self._last.get(msg_id)
+        if last is not None:
+            d = (seq - last) % SEQ_MOD
+            if d == 0:
+                s.seq_duplicates += 1
+                return False
+            if d >= SEQ_WINDOW:
+                prev = self._run.get(msg_id)
+                run = prev[1] + 1 if prev and (seq - prev[0]) % SEQ_MOD == 1 else 1
+                if run < RESYNC_RUN:
+                    self._run[msg_id] = (seq, run)
+                    s.seq_stale += 1
+                    return False
+                s.seq_resyncs += 1
+            elif d > 1:
+                s.seq_gaps += 1
+                s.lost_frames += d - 1
+        self._run.pop(msg_id, None)
+        self._last[msg_id] = seq
+        return True
+
+
 class FrameParser:
     """Incremental parser: ``feed(data)`` returns the frames completed by ``data``.
 
-    Never raises on input. A candidate start whose header is impossible (unknown version, a
-    length that is not the id's) or whose CRC fails is counted and dropped, and the search
-    resumes one byte after it, so no byte of a later valid frame is lost. Sequence gaps are
-    counted per message id.
+    Never raises on input. A candidate start whose header is impossible (another version, a
+    length that is not the id's) or whose check fails is counted and dropped, and the search
+    resumes one byte after it, so no byte of a later valid frame is lost; a valid v1 frame is
+    counted as such (and dropped the same way). Frames that pass go through the sequence rules
+    (:class:`SequenceRules`). ``check``: the frame check (CHECK; a truncated one only to
+    measure false acceptance).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, check: FrameCheck = CHECK) -> None:
+        self.check = check
         self.buf = bytearray()
         self.stats = LinkStats()
-        self._last_seq: Dict[int, int] = {}
+        self.sequence = SequenceRules(self.stats)
 
     def reset(self) -> None:
         """Forget buffered bytes and sequence history (after a reconnect); keep counters."""
         self.buf.clear()
-        self._last_seq.clear()
+        self.sequence.reset()
 
     def feed(self, data: bytes) -> List[Frame]:
         self.stats.bytes += len(data)
@@ -335,6 +509,7 @@ class FrameParser:
         out: List[Frame] = []
         pos = 0
         n = len(buf)
+        cs = self.check.size
         while True:
             i = buf.find(START, pos)
             if i < 0:
@@ -349,7 +524,13 @@ class FrameParser:
                 break
             ver, mid, length = buf[i + 2], buf[i + 3], buf[i + 4]
             if ver != VERSION:
-                self.stats.bad_version += 1
+                v1 = self._v1_frame(buf, i, n)
+                if v1 is None:
+                    break   # may be a v1 frame: wait for the rest
+                if v1:
+                    self.stats.v1_frames += 1
+                else:
+                    self.stats.bad_version += 1
                 pos = i + 1
                 continue
             expected = PAYLOAD_LEN.get(mid)
@@ -361,32 +542,34 @@ class FrameParser:
                 self.stats.bad_length += 1
                 pos = i + 1
                 continue
-            end = i + HEADER_LEN + length + CRC_LEN
+            end = i + HEADER_LEN + length + cs
             if end > n:
                 break
-            crc = buf[end - 2] | buf[end - 1] << 8
-            if crc16(buf[i + 2:end - 2]) != crc:
+            sent = int.from_bytes(buf[end - cs:end], 'little')
+            if self.check.func(buf[i + 2:end - cs]) != sent:
                 self.stats.bad_crc += 1
                 pos = i + 1
                 continue
             seq = buf[i + 5] | buf[i + 6] << 8
-            out.append(Frame(mid, seq, bytes(buf[i + HEADER_LEN:end - 2]), bytes(buf[i:end])))
-            self._count(mid, seq)
+            frame = Frame(mid, seq, bytes(buf[i + HEADER_LEN:end - cs]), bytes(buf[i:end]))
             pos = end
+            session = frame.message().session if mid == MSG_HELLO else None
+            if self.sequence.admit(mid, seq, session):
+                out.append(frame)
+                self.stats.frames += 1
+                self.stats.per_id[mid] = self.stats.per_id.get(mid, 0) + 1
         del buf[:pos]
         return out
 
-    def _count(self, mid: int, seq: int) -> None:
-        s = self.stats
-        s.frames += 1
-        s.per_id[mid] = s.per_id.get(mid, 0) + 1
-        last = self._last_seq.get(mid)
-        if last is not None:
-            gap = (seq - last - 1) & 0xFFFF
-            if 0 < gap < 0x8000:
-                s.seq_gaps += 1
-                s.lost_frames += gap
-        self._last_seq[mid] = seq
+    @staticmethod
+    def _v1_frame(buf: bytearray, i: int, n: int) -> Optional[bool]:
+        """Is the candidate at i a valid v1 frame? None: not known until more bytes come."""
+        if buf[i + 2] != V1_VERSION or V1_PAYLOAD_LEN.get(buf[i + 3]) != buf[i + 4]:
+            return False
+        end = i + HEADER_LEN + buf[i + 4] + V1_CHECK.size
+        if end > n:
+            return None
+        return V1_CHECK.func(buf[i + 2:end - 2]) == buf[end - 2] | buf[end - 1] << 8
 
 
 class Sequencer:
@@ -397,7 +580,7 @@ class Sequencer:
 
     def next(self, msg_id: int) -> int:
         s = self._next.get(msg_id, 0)
-        self._next[msg_id] = (s + 1) & 0xFFFF
+        self._next[msg_id] = (s + 1) % SEQ_MOD
         return s
 
     def frame(self, msg: Message, msg_id: Optional[int] = None) -> bytes:
