@@ -114,3 +114,49 @@ def test_link_faults_corrupt_at_the_requested_rate():
     assert 1700 < flipped < 2300 and f.corrupted == flipped
     with pytest.raises(ValueError):
         f.set(math.nan, 0.0)
+
+
+def test_board_says_hello_at_boot_and_to_each_hello_of_the_host():
+    b = make_board(session=0xC0FFEE)
+    b.advance_to(0.0)
+    parser = p.FrameParser()
+    assert [m for m in frames_of(b, parser) if isinstance(m, p.Hello)] == [
+        p.Hello(0xC0FFEE, p.ROLE_BOARD, p.VERSION)]
+    seq = p.Sequencer()
+    for _ in range(2):   # the host retries until it hears the answer: each one is answered
+        b.receive(seq.frame(p.Hello(77, p.ROLE_HOST)))
+    b.receive(p.encode(p.Hello(77, p.ROLE_HOST), 1))   # a duplicate: dropped, not answered
+    hellos = [m for m in frames_of(b, parser) if isinstance(m, p.Hello)]
+    assert hellos == [p.Hello(0xC0FFEE, p.ROLE_BOARD)] * 2 and b.hellos == 2
+    assert b.parser.stats.seq_duplicates == 1 and b.parser.sequence.session == 77
+
+
+def test_duplicate_and_stale_commands_are_never_applied():
+    b = make_board()
+    cmd = [p.CoilCommand((v, v, v), (True,) * 3) for v in (1.0, 2.0, 3.0)]
+    b.receive(p.encode(p.Hello(1, p.ROLE_HOST), 0))
+    b.receive(p.encode(cmd[1], 10))
+    b.receive(p.encode(cmd[1], 10))   # duplicate
+    b.receive(p.encode(cmd[0], 9))    # stale: sent before the one in force
+    b.advance_to(0.005)
+    assert b.counters.commands == 1 and b.applied.tolist() == [2.0, 2.0, 2.0]
+    b.receive(p.encode(cmd[2], 12))   # one lost in between: a gap, applied
+    b.advance_to(0.01)
+    s = b.parser.stats
+    assert b.applied.tolist() == [3.0, 3.0, 3.0] and b._last_cmd_seq == 12
+    assert (s.seq_duplicates, s.seq_stale, s.seq_gaps, s.lost_frames) == (1, 1, 1, 1)
+    # The host restarts (a new session in its HELLO) and counts from 0: applied at once.
+    b.receive(p.encode(p.Hello(2, p.ROLE_HOST), 0) + p.encode(cmd[0], 0))
+    b.advance_to(0.015)
+    assert b.applied.tolist() == [1.0, 1.0, 1.0] and b.counters.commands == 3
+
+
+def test_a_v1_host_gets_bad_version_and_moves_nothing():
+    b = make_board()
+    _, payload = p.encode_payload(p.CoilCommand((9.0, 9.0, 9.0), (True,) * 3))
+    b.receive(p.encode_v1_frame(p.MSG_COIL_COMMAND, 0, payload))
+    b.advance_to(0.02)
+    assert b.counters.commands == 0 and not b.coils_enabled()
+    assert b.parser.stats.v1_frames == 1
+    errors = [m for m in frames_of(b) if isinstance(m, p.ErrorReport)]
+    assert [(e.code, e.count) for e in errors] == [(p.ERR_BAD_VERSION, 1)]

@@ -1,4 +1,5 @@
-"""The emulator process through a real pseudo-terminal: frames, watchdog, faults, unplug."""
+"""The emulator process through a real pseudo-terminal: handshake, frames, watchdog, faults,
+unplug."""
 
 import os
 import subprocess
@@ -46,10 +47,16 @@ def test_pty_link_speaks_the_protocol_and_trips_the_watchdog(emulator):
     port.reset_input_buffer()
     seq = p.Sequencer()
     parser = p.FrameParser()
+    port.write(seq.frame(p.Hello(0xABCD, p.ROLE_HOST)))
     port.write(seq.frame(p.Config(telemetry_hz=200, watchdog_ms=100)))
     frames = read_frames(port, 0.5, parser)
     kinds = {f.msg_id for f in frames}
-    assert {p.MSG_TELEMETRY, p.MSG_GROUND_TRUTH, p.MSG_HEARTBEAT, p.MSG_CONFIG_ACK} <= kinds
+    assert {p.MSG_TELEMETRY, p.MSG_GROUND_TRUTH, p.MSG_HEARTBEAT, p.MSG_CONFIG_ACK,
+            p.MSG_HELLO} <= kinds
+    st = control(link + '.ctl', 'status')
+    hellos = [f.message() for f in frames if f.msg_id == p.MSG_HELLO]
+    assert hellos == [p.Hello(st['session'], p.ROLE_BOARD, p.VERSION)]
+    assert st['hellos'] == 1 and st['protocol'] == p.VERSION
     tel = [f.message() for f in frames if f.msg_id == p.MSG_TELEMETRY]
     steps = {b.t_us - a.t_us for a, b in zip(tel, tel[1:])}
     assert steps <= {5000, 10000}, steps  # 200 Hz on the board clock (one may be lost)
@@ -65,7 +72,8 @@ def test_pty_link_speaks_the_protocol_and_trips_the_watchdog(emulator):
     [(t_cmd, t_trip)] = st['trips']
     assert t_trip - t_cmd <= 0.1 + 0.0015
     assert st['applied_voltages'] == [0.0, 0.0, 0.0]
-    assert parser.stats.bad_crc == 0 and parser.stats.lost_frames == 0
+    s = parser.stats
+    assert s.bad_crc == 0 and s.lost_frames == 0 and s.seq_duplicates == s.seq_stale == 0
     port.close()
 
 

@@ -6,7 +6,11 @@ ticks of the integration step by :meth:`Board.advance_to`. Bytes from the host g
 :meth:`Board.take_output`. Nothing here reads a clock or touches a file: the process entry
 (``emulator.py``) paces it against wall time and moves the bytes.
 
-Board behaviour (protocol v1, docs/protocol.md):
+Board behaviour (the protocol version of tuna_joint_control.protocol, docs/protocol.md):
+- HELLO at boot (board time 0) and in answer to each HELLO of the host, with the board's
+  session id (drawn at random unless given);
+- the host's frames pass the sequence rules of the protocol's parser: a duplicate or stale
+  coil command is never applied;
 - coil command: per-joint voltage (saturated to ``max_voltage``, flag VOLTAGE_LIMITED),
   enable, drive mode; applied from the next tick;
 - watchdog: no coil command for ``watchdog_s`` (default 0.1 s) -> every coil off, flag
@@ -15,13 +19,15 @@ Board behaviour (protocol v1, docs/protocol.md):
 - telemetry at ``telemetry_hz`` (default 100 Hz), stamped with the board clock (uint32 us);
   GROUND_TRUTH after each telemetry when the host asked for it (emulator extension);
 - heartbeat at 10 Hz; CONFIG answered by CONFIG_ACK (or ERROR config_rejected);
-- corrupt frames are counted; an ERROR frame per error kind at most every 0.1 s.
+- corrupt frames are counted; an ERROR frame per error kind at most every 0.1 s (a valid
+  frame of protocol v1 counts as bad_version).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import secrets
 from typing import Callable, List, Optional, Tuple
 
 import numpy as np
@@ -62,7 +68,8 @@ class Board:
 
     def __init__(self, sim: FishSimulator, bus_voltage: float, ground_truth: bool = True,
                  config: Optional[p.Config] = None,
-                 on_telemetry: Optional[Callable[[p.Telemetry], None]] = None) -> None:
+                 on_telemetry: Optional[Callable[[p.Telemetry], None]] = None,
+                 session: Optional[int] = None) -> None:
         if sim.joint_mode != 'em':
             raise ValueError('the board drives coils: the simulator needs em joints')
         if sim.n != p.N_JOINTS:
@@ -73,6 +80,9 @@ class Board:
         self.config = config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE))
         self.configured = False
         self.on_telemetry = on_telemetry
+        self.session = secrets.randbits(32) if session is None else session & 0xFFFFFFFF
+        self.hellos = 0   # HELLOs of the host answered
+        self._booted = False
         self.parser = p.FrameParser()
         self.seq = p.Sequencer()
         self.counters = BoardCounters()
@@ -89,7 +99,7 @@ class Board:
         self._next_telemetry_k = 0
         self._next_heartbeat_t = 0.0
         self._error_t: dict = {}
-        self._rx_errors_seen = 0
+        self._rx_seen = {code: 0 for code in _RX_ERRORS}
 
     # ------------------------------------------------------------------ host side
     @property
@@ -105,12 +115,12 @@ class Board:
         for f in self.parser.feed(data):
             self._handle(f)
         s = self.parser.stats
-        errors = s.bad_crc + s.bad_length + s.bad_version + s.unknown_id
-        if errors > self._rx_errors_seen:
-            self._rx_errors_seen = errors
-            self._status_sticky |= p.STATUS_RX_ERRORS
-            code = p.ERR_BAD_CRC if s.bad_crc else p.ERR_BAD_LENGTH
-            self._error(code, 0, errors)
+        for code, counters in _RX_ERRORS.items():
+            n = sum(getattr(s, c) for c in counters)
+            if n > self._rx_seen[code]:
+                self._rx_seen[code] = n
+                self._status_sticky |= p.STATUS_RX_ERRORS
+                self._error(code, 0, n)
 
     def take_output(self) -> bytes:
         """Bytes for the host produced since the last call."""
@@ -130,7 +140,11 @@ class Board:
 
     def _handle(self, f: p.Frame) -> None:
         msg = f.message()
-        if isinstance(msg, p.CoilCommand):
+        if isinstance(msg, p.Hello):
+            if msg.role == p.ROLE_HOST:
+                self.hellos += 1
+                self._send(p.Hello(self.session, p.ROLE_BOARD))
+        elif isinstance(msg, p.CoilCommand):
             self._apply_command(msg, f.seq)
         elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG:
             problems = msg.problems()
@@ -171,6 +185,9 @@ class Board:
         """Run ticks until board time reaches ``t`` (s); returns the number of ticks."""
         n = 0
         dt = self.sim.dt
+        if not self._booted:
+            self._booted = True
+            self._send(p.Hello(self.session, p.ROLE_BOARD))   # the boot announcement
         if self._next_telemetry_k == 0:
             self._emit()  # the sample of board time 0
         while self.sim.t + 0.5 * dt <= t:
@@ -262,6 +279,11 @@ class Board:
             truth = p.GroundTruth(t_us, tuple(float(v) for v in r.odom_pose),
                                   tuple(float(v) for v in r.odom_twist))
         return tel, truth
+
+
+# Error code -> the parser counters it reports (all frames the board could not use).
+_RX_ERRORS = {p.ERR_BAD_CRC: ('bad_crc',), p.ERR_BAD_LENGTH: ('bad_length',),
+              p.ERR_UNKNOWN_ID: ('unknown_id',), p.ERR_BAD_VERSION: ('bad_version', 'v1_frames')}
 
 
 def p_mode_name(code: int) -> str:

@@ -5,9 +5,11 @@
 
 With --link it opens a pseudo-terminal, puts it in raw mode and makes PATH a symlink to the
 terminal's device (/dev/pts/N): the bridge opens PATH like a USB serial adapter. The board
-core (tuna_sim.board.Board) runs the simulator in real time: board time follows the wall
-clock in ticks of the integration step; bytes are read between ticks, so a command is applied
-at most one tick (1 ms) after it arrives.
+core (tuna_sim.board.Board) speaks the protocol of tuna_joint_control.protocol
+(docs/protocol.md; a HELLO at start and in answer to each HELLO of the host) and runs the
+simulator in real time: board time follows the wall clock in ticks of the integration step;
+bytes are read between ticks, so a command is applied at most one tick (1 ms) after it
+arrives.
 
 Fault injection, on the control socket (a UNIX stream socket, default PATH.ctl; one line in,
 one JSON line out; `tuna_sim.emulator.control(sock, 'status')` is a client):
@@ -251,6 +253,7 @@ class Emulator:
             'trips': [[tr.last_command_t, tr.trip_t] for tr in b.counters.trips],
             'commands': b.counters.commands, 'telemetry_sent': b.counters.telemetry_sent,
             'voltage_limited': b.counters.voltage_limited, 'configs': b.counters.configs,
+            'protocol': p.VERSION, 'session': b.session, 'hellos': b.hellos,
             'rx': b.parser.stats.as_dict(), 'applied_voltages': [float(v) for v in b.applied],
             'corrupt_rate': self.faults.corrupt_rate, 'drop_rate': self.faults.drop_rate,
             'bytes_corrupted': self.faults.corrupted, 'chunks_dropped': self.faults.dropped,
