@@ -68,7 +68,9 @@ def main() -> int:
         now = time.monotonic()
         for f in parser.feed(data):
             m = f.message()
-            if isinstance(m, p.Config) and f.msg_id == p.MSG_CONFIG:
+            if isinstance(m, p.Hello):   # the bridge's handshake: answer as a board
+                os.write(master, seq.frame(p.Hello(0xBE4C, p.ROLE_BOARD)))
+            elif isinstance(m, p.Config) and f.msg_id == p.MSG_CONFIG:
                 os.write(master, seq.frame(m, p.MSG_CONFIG_ACK))
             elif isinstance(m, p.CoilCommand) and m.enable[0]:
                 got_cmd.setdefault(int(round(m.volts[0] * 1000)), now)

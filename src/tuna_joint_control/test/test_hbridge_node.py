@@ -2,6 +2,8 @@
 
 Safety: NaN and oversized commands never reach the coils, the bridge switches the coils off
 when commands stop, and a stalled (SIGSTOPped) bridge gets the coils cut by the board itself.
+Handshake: a board that speaks protocol v1 is refused in one line; the diagnostics carry the
+handshake state and the sequence counters.
 """
 
 import math
@@ -10,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import tty
 
 import pytest
 
@@ -18,6 +21,7 @@ from rclpy.node import Node  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from tuna_common import qos  # noqa: E402
+from tuna_joint_control import protocol as p  # noqa: E402
 from tuna_msgs.msg import CoilCommand  # noqa: E402
 from tuna_sim.emulator import control  # noqa: E402
 
@@ -67,11 +71,11 @@ def rig(tmp_path):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        for p in (bridge, emu):
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)
-                p.terminate()
-                p.wait(timeout=10)
+        for proc in (bridge, emu):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.terminate()
+                proc.wait(timeout=10)
 
 
 def _command(pubs, volts, enable=True):
@@ -106,6 +110,10 @@ def test_limits_nan_and_timeouts(rig):
     d = node.diags[-1]
     assert int(d['command_timeouts']) >= 1 and int(d['commands_rejected']) >= 1
     assert int(d['commands_limited']) >= 1 and d['connected'] == 'True'
+    assert d['handshake'] == 'ready' and d['protocol'] == str(p.VERSION)
+    for key in ('seq_gaps', 'lost_frames', 'seq_duplicates', 'seq_stale', 'seq_resyncs'):
+        assert d[key] == '0', (key, d[key])   # a clean link
+    assert int(d['sessions']) == 1 and d['v1_frames'] == '0'
 
 
 def test_stalled_bridge_gets_the_coils_cut_by_the_board(rig):
@@ -126,3 +134,49 @@ def test_stalled_bridge_gets_the_coils_cut_by_the_board(rig):
     n = len(states)
     _drive(node, pubs, (2.0, 2.0, 2.0), 0.5)
     assert control(ctl, 'status')['coils_enabled'] and len(states) > n
+
+
+def test_a_v1_board_is_refused_in_one_line(tmp_path):
+    """A board that speaks protocol v1 (here: v1 telemetry at 100 Hz on a pty): the bridge
+    prints one line naming both versions, exits with code 2 and never sends a coil command
+    (nothing but its HELLO)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    tty.setraw(master)
+    os.set_blocking(master, False)
+    link = str(tmp_path / 'tty')
+    os.symlink(os.ttyname(slave), link)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    bridge = subprocess.Popen(
+        [sys.executable, '-m', 'tuna_joint_control.hbridge_node', '--ros-args',
+         '-r', '__ns:=/tuna', '-p', f'port:={link}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _, payload = p.encode_payload(p.Telemetry(0, (2048,) * 3, (0,) * 3, (0, 0, 16384),
+                                              (0,) * 3, 13500, 0, 0))
+    from_bridge = p.FrameParser()
+    frames = []
+    k = 0
+    try:
+        end = time.monotonic() + 30
+        while bridge.poll() is None and time.monotonic() < end:
+            try:
+                os.write(master, p.encode_v1_frame(p.MSG_TELEMETRY, k, payload))
+                k += 1
+                frames += from_bridge.feed(os.read(master, 4096))
+            except BlockingIOError:
+                pass
+            time.sleep(0.01)
+        out = bridge.communicate(timeout=10)[0]
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.wait()
+        os.close(master)
+        os.close(slave)
+    print(out)
+    assert bridge.returncode == 2, out
+    lines = [line for line in out.splitlines() if 'protocol v1' in line]
+    assert lines == [f'error: {link}: the board speaks serial protocol v1, this bridge '
+                     f'v{p.VERSION}: refused, no coil command sent (the board needs protocol '
+                     f'v{p.VERSION} firmware; docs/protocol.md)'], out
+    assert frames and {f.msg_id for f in frames} == {p.MSG_HELLO}

@@ -6,6 +6,9 @@ Calibration (SI units, radians):
     a       = accel_lsb * accel_raw - accel_bias                                  (m/s^2)
     i_k     = 1e-3 * current_raw (A), V_bus = 1e-3 * bus_raw (V)
 
+Handshake (explicit times, s): on each connection HELLO until the board answers with its
+HELLO, then CONFIG until CONFIG_ACK; a board that speaks protocol v1 is refused.
+
 Command guard (explicit times, s): per joint the latest coil command; a non-finite voltage is
 refused (that joint off, counted), a voltage beyond max_voltage is limited (counted); a joint
 whose last command is older than timeout_s is off. The frame to send always satisfies
@@ -158,3 +161,90 @@ class CommandGuard:
             if on:
                 modes.append(j.drive_mode)
         return p.CoilCommand(tuple(volts), tuple(enable), max(modes) if modes else 0)
+
+
+V1_FRAMES_TO_REFUSE = 3   # valid v1 frames in one connection that identify a v1 board
+
+
+class PeerRefused(ValueError):
+    """The board on the link speaks another protocol version: nothing is sent to it."""
+
+
+class Handshake:
+    """The host's side of the version handshake on one connection (docs/protocol.md).
+
+    States: ``hello`` (only HELLO goes out, every ``retry_s``), ``config`` (the board answered
+    with a HELLO of this version: commands and heartbeats may go out, telemetry is taken,
+    CONFIG goes out every ``retry_s``), ``ready`` (CONFIG acknowledged) and ``refused`` (the
+    board speaks another version; ``refusal`` says why, in one line).
+    """
+
+    def __init__(self, config: p.Config, retry_s: float = 0.5) -> None:
+        if not (math.isfinite(retry_s) and retry_s > 0):
+            raise ValueError('retry_s must be positive')
+        self.config = config
+        self.retry_s = retry_s
+        self.state = 'hello'
+        self.session = 0
+        self.refusal: Optional[str] = None
+        self.board_session: Optional[int] = None
+        self._v1_base = 0
+        self._last_tx: Optional[float] = None
+
+    def start(self, session: int, v1_frames: int = 0) -> None:
+        """A new connection. session: this host's HELLO session (uint32, drawn at random);
+        v1_frames: the parser's v1_frames count now (only later ones count against the
+        board)."""
+        self.state = 'hello'
+        self.session = session & 0xFFFFFFFF
+        self.refusal = None
+        self.board_session = None
+        self._v1_base = v1_frames
+        self._last_tx = None
+
+    @property
+    def established(self) -> bool:
+        """The board answered in this protocol version: frames other than HELLO may flow."""
+        return self.state in ('config', 'ready')
+
+    def due(self, now: float) -> Optional[p.Message]:
+        """The handshake message to send at ``now``, if any (HELLO, then CONFIG)."""
+        if self.state not in ('hello', 'config'):
+            return None
+        if self._last_tx is not None and now - self._last_tx < self.retry_s:
+            return None
+        self._last_tx = now
+        if self.state == 'hello':
+            return p.Hello(self.session, p.ROLE_HOST)
+        return self.config
+
+    def on_message(self, msg_id: int, msg: p.Message) -> Optional[str]:
+        """Take a delivered message; returns 'answered', 'configured', 'refused' or None."""
+        if self.state == 'refused':
+            return None
+        if isinstance(msg, p.Hello) and msg.role == p.ROLE_BOARD:
+            if msg.version != p.VERSION:
+                return self._refuse(f'the board announces serial protocol v{msg.version}')
+            self.board_session = msg.session
+            if self.state == 'hello':
+                self.state = 'config'
+                self._last_tx = None   # CONFIG at once
+                return 'answered'
+        elif msg_id == p.MSG_CONFIG_ACK and self.state == 'config':
+            self.state = 'ready'
+            return 'configured'
+        return None
+
+    def check_peer(self, stats: p.LinkStats) -> Optional[str]:
+        """The refusal (one line) once the parser has seen V1_FRAMES_TO_REFUSE valid v1
+        frames on this connection; None while the board may be of this version."""
+        if self.state != 'refused' and \
+                stats.v1_frames - self._v1_base >= V1_FRAMES_TO_REFUSE:
+            self._refuse(f'the board speaks serial protocol v{p.V1_VERSION}')
+        return self.refusal
+
+    def _refuse(self, what: str) -> str:
+        self.state = 'refused'
+        self.refusal = (f'{what}, this bridge v{p.VERSION}: refused, no coil command sent '
+                        f'(the board needs protocol v{p.VERSION} firmware; docs/protocol.md)')
+        return 'refused'

@@ -5,6 +5,11 @@ reports ground truth; joint<i>/coil_command), so the rest of the graph cannot te
 The board owns time: every sample is stamped with the board clock mapped to host (ROS wall)
 time by protocol.ClockMap. Protocol: docs/protocol.md (tuna_joint_control.protocol).
 
+Handshake (hbridge.Handshake): on each connection HELLO until the board answers, then CONFIG
+until it is acknowledged; nothing but HELLO goes out, and no telemetry is published, before the
+board has answered. A board that speaks protocol v1 is refused: the node prints one line
+(``error: PORT: the board speaks serial protocol v1, ...``) and exits with code 2.
+
 Threads: a reader thread owns the port (open, read, parse, publish, reconnect with backoff);
 coil commands and timers run in the executor and write under a lock.
 
@@ -15,6 +20,7 @@ coils if this node goes silent for board_watchdog.
 """
 
 import math
+import secrets
 import threading
 import time
 from typing import Optional
@@ -34,7 +40,7 @@ from tuna_common.params import declare
 from tuna_msgs.msg import CoilCommand
 
 from . import protocol as p
-from .hbridge import Calibration, CommandGuard, telemetry_problem
+from .hbridge import Calibration, CommandGuard, Handshake, PeerRefused, telemetry_problem
 
 HEARTBEAT_PERIOD_S = 0.1
 CONFIG_RETRY_S = 0.5
@@ -111,6 +117,8 @@ class HBridgeNode(Node):
 
         self.parser = p.FrameParser()
         self.seq = p.Sequencer()
+        self.handshake = Handshake(self.config, CONFIG_RETRY_S)
+        self.refused: Optional[str] = None
         self.clock_map = p.ClockMap()
         self.lock = threading.Lock()
         self.ser: Optional[serial.Serial] = None
@@ -118,7 +126,6 @@ class HBridgeNode(Node):
         self.reconnects = 0
         self.connect_failures = 0
         self.last_error = ''
-        self.configured = False
         self.board_config: Optional[p.Config] = None
         self.last_rx = 0.0
         self.last_telemetry = 0.0
@@ -128,7 +135,6 @@ class HBridgeNode(Node):
         self.telemetry_count = 0
         self.commands_sent = 0
         self.write_errors = 0
-        self._last_config_tx = 0.0
         self._last_idle_tx = 0.0
         self._last_hb = 0.0
         self._prev_errors = 0
@@ -159,7 +165,13 @@ class HBridgeNode(Node):
         self.commands_sent += 1
 
     def _on_tick(self) -> None:
+        if self.refused:
+            raise PeerRefused(self.refused)   # node_main prints it and exits with code 2
         now = time.monotonic()
+        with self.lock:
+            hs = self.handshake.due(now) if self.connected else None
+        if hs is not None:
+            self._write(self.seq.frame(hs), handshake=True)
         if self.guard.check_timeouts(now):
             self.get_logger().warn(f'no coil command for {self.cmd_timeout} s: coils off')
             self._send_command(now)
@@ -170,15 +182,13 @@ class HBridgeNode(Node):
             self._last_hb = now
             self._write(self.seq.frame(p.Heartbeat(int(now * 1e6) & 0xFFFFFFFF,
                                                    1 if self.guard.any_enabled(now) else 0)))
-        if self.connected and not self.configured and \
-                now - self._last_config_tx > CONFIG_RETRY_S:
-            self._last_config_tx = now
-            self._write(self.seq.frame(self.config))
 
-    def _write(self, data: bytes) -> None:
+    def _write(self, data: bytes, handshake: bool = False) -> None:
+        """Write a frame; before the board has answered the handshake only HELLO/CONFIG."""
         with self.lock:
             ser = self.ser
-            if ser is None or not self.connected:
+            if ser is None or not self.connected or not (
+                    handshake or self.handshake.established):
                 return
             try:
                 ser.write(data)
@@ -204,8 +214,7 @@ class HBridgeNode(Node):
         with self.lock:
             self.ser = ser
             self.connected = True
-            self.configured = False
-            self._last_config_tx = 0.0
+            self.handshake.start(secrets.randbits(32), self.parser.stats.v1_frames)
         self.last_rx = time.monotonic()
         return True
 
@@ -237,6 +246,8 @@ class HBridgeNode(Node):
             self.get_logger().info(f'connected to the board on {self.port}')
             self._read_until_lost()
             self._close()
+            if self.refused:
+                return   # the executor's next tick ends the node with the reason
             if not self._stop.is_set():
                 self.get_logger().warn(f'link lost ({self.last_error}); reconnecting')
 
@@ -258,9 +269,24 @@ class HBridgeNode(Node):
             host = self.get_clock().now().nanoseconds * 1e-9
             for f in self.parser.feed(data):
                 self._on_frame(f, host)
+            why = self.handshake.check_peer(self.parser.stats)
+            if why:
+                self.refused = f'{self.port}: {why}'
+                self.last_error = 'refused: ' + why
+                return
 
     def _on_frame(self, f: p.Frame, host: float) -> None:
         msg = f.message()
+        with self.lock:
+            event = self.handshake.on_message(f.msg_id, msg)
+        if event == 'answered':
+            self.get_logger().info(f'the board speaks protocol v{msg.version} (session '
+                                   f'{msg.session:08x})')
+        elif event == 'configured':
+            self.board_config = msg
+            self.get_logger().info(f'board configured: {msg}')
+        if not self.handshake.established:
+            return   # before the board has answered (or once it is refused): nothing taken
         if isinstance(msg, p.Telemetry):
             why = telemetry_problem(msg)
             if why:
@@ -274,10 +300,6 @@ class HBridgeNode(Node):
             stamp = self.clock_map.to_host(msg.t_us)
             if self.want_truth and stamp is not None:
                 self._publish_truth(msg, stamp)
-        elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG_ACK:
-            self.board_config = msg
-            self.configured = True
-            self.get_logger().info(f'board configured: {msg}')
         elif isinstance(msg, p.ErrorReport):
             key = p.ERROR_NAMES.get(msg.code, f'code_{msg.code}')
             self.board_errors[key] = self.board_errors.get(key, 0) + 1
@@ -324,12 +346,16 @@ class HBridgeNode(Node):
     # ------------------------------------------------------------------ status
     def link_stats(self) -> dict:
         s = self.parser.stats
-        return dict(connected=self.connected, configured=self.configured,
+        return dict(connected=self.connected, protocol=p.VERSION,
+                    handshake=self.handshake.state,
+                    configured=self.handshake.state == 'ready',
                     frames=s.frames, telemetry=self.telemetry_count, bytes=s.bytes,
                     bad_crc=s.bad_crc, bad_length=s.bad_length, bad_version=s.bad_version,
-                    unknown_id=s.unknown_id, bad_values=self.bad_values,
+                    v1_frames=s.v1_frames, unknown_id=s.unknown_id, bad_values=self.bad_values,
                     skipped_bytes=s.skipped_bytes, seq_gaps=s.seq_gaps,
-                    lost_frames=s.lost_frames, reconnects=self.reconnects,
+                    lost_frames=s.lost_frames, seq_duplicates=s.seq_duplicates,
+                    seq_stale=s.seq_stale, seq_resyncs=s.seq_resyncs, sessions=s.sessions,
+                    reconnects=self.reconnects,
                     connect_failures=self.connect_failures, write_errors=self.write_errors,
                     commands_in=self.guard.counters.commands,
                     commands_rejected=self.guard.counters.rejected,
@@ -344,8 +370,12 @@ class HBridgeNode(Node):
         errors = (st_vals['bad_crc'] + st_vals['bad_length'] + st_vals['bad_version']
                   + st_vals['bad_values'])
         fresh = self.connected and now - self.last_telemetry < 0.5
-        if not self.connected:
+        if self.refused:
+            level, text = DiagnosticStatus.ERROR, self.last_error
+        elif not self.connected:
             level, text = DiagnosticStatus.ERROR, f'disconnected: {self.last_error}'
+        elif not self.handshake.established:
+            level, text = DiagnosticStatus.ERROR, 'no HELLO from the board yet (handshake)'
         elif not fresh:
             level, text = DiagnosticStatus.ERROR, 'no telemetry'
         elif errors > self._prev_errors or self.board_status & p.STATUS_WATCHDOG:
