@@ -172,7 +172,9 @@ def test_hbridge_swims_like_the_simulator(sim_and_hbridge):
     assert abs(v_h / v_s - 1.0) < 0.05, (v_s, v_h)
     # A clean link: nothing dropped, nothing lost.
     assert int(diag['bad_crc']) == 0 and int(diag['lost_frames']) == 0
-    assert int(diag['reconnects']) == 0
+    assert int(diag['seq_duplicates']) == int(diag['seq_stale']) == 0
+    assert int(diag['reconnects']) == 0 and diag['handshake'] == 'ready'
+    assert int(diag['protocol']) == status['protocol']   # both ends speak one version
     dt = np.diff(js_h[:, 0])
     assert np.all(dt > 0), 'board stamps must increase'
 
@@ -200,7 +202,9 @@ def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_
     print(f'\nfaults: {status["bytes_corrupted"]} bytes corrupted; bridge counted '
           f'bad_crc {diag["bad_crc"]}, bad_length {diag["bad_length"]}, '
           f'bad_version {diag["bad_version"]}, seq_gaps {diag["seq_gaps"]}, '
-          f'lost {diag["lost_frames"]}, reconnects {diag["reconnects"]}; published '
+          f'lost {diag["lost_frames"]}, seq_duplicates {diag["seq_duplicates"]}, '
+          f'seq_stale {diag["seq_stale"]}, seq_resyncs {diag["seq_resyncs"]}, '
+          f'reconnects {diag["reconnects"]}; published '
           f'{len(js)} of {status["telemetry_sent"]} telemetry frames')
     assert status['bytes_corrupted'] > 100 and status['unplugs'] == 1
     assert int(diag['bad_crc']) + int(diag['bad_length']) + int(diag['bad_version']) > 50
