@@ -10,9 +10,10 @@ fails at once (test_the_noise_property_fails_at_8_bits): it can tell.
 
 Failing examples are kept: hypothesis' example database is the folder ``hypothesis-db`` next to
 this file, inside the repository, so a failing stream found by any run is replayed first by
-every later run here until it passes (and can be committed for CI). A failure found in CI
-(``print_blob`` prints its blob; the falsifying example is printed) becomes an explicit
-``@example`` below, which a clean clone replays.
+every later run here until it passes (and can be committed for CI). Its entries are keyed by
+the test's source, so every failure found (in CI, ``print_blob`` prints its blob and the
+falsifying example is printed) also becomes an explicit ``@example`` below, which a clean
+clone replays whatever is edited.
 """
 
 import os
@@ -178,6 +179,14 @@ def _shared_case():
     return [hb0, hb0, err, hb1, hb0], hb0 * 2 + err + hb1[1:] + hb0
 
 
+def _replayed_case():
+    """Found by this test (v2): frame 3 replayed before frames 0-3. 3 anchors, 0 and 1 are
+    stale, 2 completes a run of three and re-anchors, so 3 is delivered again (allowed: the
+    sender looks restarted; the run rule is what follows a board whose HELLO was lost)."""
+    hb = [p.encode(p.Heartbeat(0), s) for s in range(4)]
+    return hb, hb[3] + b''.join(hb)
+
+
 def _newer(a: int, b: int) -> bool:
     """Sequence number a is newer than b (the protocol's window: half the circle ahead)."""
     return 0 < (a - b) % 65536 < 32768
@@ -186,6 +195,7 @@ def _newer(a: int, b: int) -> bool:
 @settings(max_examples=5000, **SETTINGS)
 @given(mutated(), st.integers(1, 64))
 @example(case=_shared_case(), chunk=4)
+@example(case=_replayed_case(), chunk=1)
 def test_mutated_streams_deliver_only_sent_frames_once(case, chunk):
     frames, stream = case
     parser = p.FrameParser()
@@ -201,13 +211,18 @@ def test_mutated_streams_deliver_only_sent_frames_once(case, chunk):
     for r in raws:
         where.append(stream.find(r, pos))
         pos = where[-1] + 1
-    # Delivered twice only across a HELLO that started a new session (the sender may restart).
-    session, since = None, {}
+    # Delivered twice only across a HELLO that started a new session, or across a re-anchoring
+    # of its id (RESYNC_RUN stale frames in a row: then a delivered frame is not newer than
+    # the one of its id before it): the rules' two ways to follow a sender that restarted.
+    session, since, last = None, {}, {}
     for f in got:
         if f.msg_id == p.MSG_HELLO and f.message().session != session:
-            session, since = f.message().session, {}
+            session, since, last = f.message().session, {}, {}
+        if f.msg_id in last and not _newer(f.seq, last[f.msg_id]):
+            since = {r: mid for r, mid in since.items() if mid != f.msg_id}
         assert f.raw not in since, 'a frame was delivered twice within one session'
-        since[f.raw] = True
+        since[f.raw] = f.msg_id
+        last[f.msg_id] = f.seq
     # Frames that survived untouched and stand alone are found, unless the sequence rules
     # drop them: a frame of the same id not older was delivered before it. A frame that
     # shares bytes with another intact one does not stand alone (e.g. a deletion made one
