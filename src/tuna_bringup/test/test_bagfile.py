@@ -91,3 +91,20 @@ def test_stamp_from_cdr():
     data = bytes(TYPESTORE.serialize_cdr(clock, 'rosgraph_msgs/msg/Clock'))
     assert stamp_from_cdr(data) == 12_000_000_345
     assert stamp_from_cdr(b'\x00\x01') is None
+
+
+def test_a_full_disk_fails_once_with_a_reason_and_loses_no_flushed_data(tmp_path):
+    """/dev/full refuses every write with ENOSPC, as a full disk does."""
+    from tuna_bringup.bagfile import RecordingWriteFailed
+    w = RecordingWriter('/dev/full', flush_period_ns=0)
+    with pytest.raises(RecordingWriteFailed) as exc:
+        w.add_topic('/a', 'std_msgs/msg/String', 'string data\n', [QosDescription()])
+        for k in range(10):
+            w.write('/a', b'\x00\x01\x00\x00\x02\x00\x00\x00x\x00', k)
+    assert 'No space left on device' in str(exc.value) and '/dev/full' in str(exc.value)
+    assert 'keeps nothing' in str(exc.value)
+    # Refused from then on with the same reason; finish() only closes.
+    with pytest.raises(RecordingWriteFailed, match='No space left'):
+        w.write('/a', b'', 99)
+    w.finish()
+    assert w.closed

@@ -221,12 +221,18 @@ class TopicStats:
     profiles: List[QosDescription] = field(default_factory=list)
 
 
+class RecordingWriteFailed(RecordingError):
+    """The file could not be written (a full disk, for one): nothing more is written, and what
+    was flushed before stays readable (RecordingReader reads a file cut anywhere)."""
+
+
 class RecordingWriter:
     """Writes one MCAP file (and the bag's metadata.yaml) for a run.
 
     ``add_topic`` registers a topic with its full definition and offered QoS; ``write`` adds one
     serialized message. Call ``finish`` to write the rosbag2 metadata record, the summary and
-    metadata.yaml.
+    metadata.yaml. A failed write of the file (OSError) raises RecordingWriteFailed, once; the
+    writer then refuses everything (``failed`` says why), and ``finish`` only closes the file.
     """
 
     def __init__(self, path: str, chunk_size: int = 256 * 1024,
@@ -247,6 +253,21 @@ class RecordingWriter:
         self._last_flush = time.monotonic_ns()
         self._dirty = False
         self.closed = False
+        self.failed: Optional[str] = None
+        self.flushed_ns: Optional[int] = None   # log time of the last message flushed
+
+    def _io(self, what: str, fn, *args, **kw):
+        """fn(*args, **kw), with a write error turned into RecordingWriteFailed, once."""
+        if self.failed:
+            raise RecordingWriteFailed(self.failed)
+        try:
+            return fn(*args, **kw)
+        except OSError as exc:
+            kept = ('nothing' if self.flushed_ns is None
+                    else f'messages up to log time {self.flushed_ns * 1e-9:.3f} s')
+            self.failed = (f'cannot {what} {self.path}: {exc.strerror or exc}; the recording '
+                           f'keeps {kept} (its last flush)')
+            raise RecordingWriteFailed(self.failed) from None
 
     def has_topic(self, topic: str) -> bool:
         return topic in self._channels
@@ -256,13 +277,14 @@ class RecordingWriter:
         if topic in self._channels:
             return
         if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding='ros2msg', data=definition.encode())
+            self._schemas[type_name] = self._io(
+                'write', self._writer.register_schema, name=type_name, encoding='ros2msg',
+                data=definition.encode())
         # Both keys always, as MCAPStorage::create_topic() writes them (the hash may be '').
         meta = {'offered_qos_profiles': qos_yaml(qos), 'topic_type_hash': type_hash}
-        self._channels[topic] = self._writer.register_channel(
-            topic=topic, message_encoding='cdr', schema_id=self._schemas[type_name],
-            metadata=meta)
+        self._channels[topic] = self._io(
+            'write', self._writer.register_channel, topic=topic, message_encoding='cdr',
+            schema_id=self._schemas[type_name], metadata=meta)
         self._seq[topic] = 0
         self.stats[topic] = TopicStats(topic, type_name, qos=meta['offered_qos_profiles'],
                                        type_hash=type_hash, profiles=list(qos))
@@ -270,8 +292,8 @@ class RecordingWriter:
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: Optional[int] = None) -> None:
         pub = log_time_ns if publish_time_ns is None else publish_time_ns
-        self._writer.add_message(channel_id=self._channels[topic], log_time=log_time_ns,
-                                 data=data, publish_time=pub, sequence=self._seq[topic])
+        self._io('write', self._writer.add_message, channel_id=self._channels[topic],
+                 log_time=log_time_ns, data=data, publish_time=pub, sequence=self._seq[topic])
         self._seq[topic] += 1
         st = self.stats[topic]
         st.count += 1
@@ -289,9 +311,14 @@ class RecordingWriter:
         """Close the open chunk and flush if the last flush is older than the flush period."""
         now = time.monotonic_ns()
         if self._dirty and now - self._last_flush >= self._flush_period_ns:
-            self._writer.flush()
+            self._flush()
             self._last_flush = now
-            self._dirty = False
+
+    def _flush(self) -> None:
+        self._io('flush', self._writer.flush)
+        self._io('flush', self._file.flush)
+        self.flushed_ns = self.end_ns
+        self._dirty = False
 
     def bag_metadata(self) -> dict:
         return bag_metadata([os.path.basename(self.path)], list(self.stats.values()),
@@ -300,15 +327,23 @@ class RecordingWriter:
     def finish(self) -> None:
         if self.closed:
             return
+        if self.failed:
+            self.closed = True
+            try:
+                self._file.close()
+            except OSError:
+                pass   # the buffer cannot go anywhere either; what was flushed stays
+            return
         meta = self.bag_metadata()
         # rosbag2's SequentialWriter::close() hands the final metadata to the storage, which
         # writes it as this record (MCAPStorage::update_metadata()), then writes metadata.yaml.
-        self._writer.flush()
-        self._writer.add_metadata(BAG_METADATA_RECORD, {BAG_METADATA_KEY: rosbag_yaml(meta)})
-        self._writer.finish()
-        self._file.close()
+        self._flush()
+        self._io('write', self._writer.add_metadata, BAG_METADATA_RECORD,
+                 {BAG_METADATA_KEY: rosbag_yaml(meta)})
+        self._io('close', self._writer.finish)
+        self._io('close', self._file.close)
         self.closed = True
-        write_metadata_yaml(os.path.dirname(self.path) or '.', meta)
+        self._io('write', write_metadata_yaml, os.path.dirname(self.path) or '.', meta)
 
 
 def bag_metadata(files: List[str], stats: List[TopicStats], start_ns: Optional[int],

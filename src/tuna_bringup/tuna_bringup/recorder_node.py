@@ -21,14 +21,19 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 from std_srvs.srv import Trigger
-from tuna_common import names, qos
+from tuna_common import diagnostics, names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
 
-from .bagfile import publish_time_for, QosDescription, RecordingWriter, stamp_from_cdr
+from .bagfile import (publish_time_for, QosDescription, RecordingWriteFailed, RecordingWriter,
+                      stamp_from_cdr)
 from .msgdefs import (DefinitionNotFound, first_field_is_stamp, full_definition,
                       message_class)
+
+# Exit code of a recorder that could not write its file (e.g. a full disk): the launcher then
+# stops the graph and says why (launcher.Run.check_processes).
+EXIT_WRITE_FAILED = 3
 
 
 def _policy_name(policy) -> str:
@@ -116,7 +121,8 @@ class Recorder(Node):
         # Wall-time timers: discovery and flushing are bookkeeping, not control.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(period, self._discover, clock=wall)
-        self.create_timer(min(flush, 0.2), self.writer.maybe_flush, clock=wall)
+        self.create_timer(min(flush, 0.2), lambda: self._guarded(self.writer.maybe_flush),
+                          clock=wall)
         self.create_timer(1.0, self._status, clock=wall)
         self.create_service(Trigger, 'recorder/ready', self._on_ready)
         self._discover()
@@ -180,8 +186,8 @@ class Recorder(Node):
             type_hash = (advertised_type_hash([getattr(p, 'topic_type_hash', None)
                                                for p in pubs])
                          or local_type_hash(type_name))
-            self.writer.add_topic(topic, type_name, definition,
-                                  [describe_qos(p) for p in offered], type_hash)
+            self._guarded(self.writer.add_topic, topic, type_name, definition,
+                          [describe_qos(p) for p in offered], type_hash)
             self._subs[topic] = self.create_subscription(
                 msg_type, topic, lambda data, t=topic: self._on_message(t, data), sub_qos,
                 raw=True)
@@ -191,7 +197,22 @@ class Recorder(Node):
         # One clock for both times: the node's ROS clock (simulated time in lockstep runs).
         now = self.get_clock().now().nanoseconds
         stamp = stamp_from_cdr(data) if self._stamped.get(topic) else None
-        self.writer.write(topic, data, now, publish_time_for(stamp, now))
+        self._guarded(self.writer.write, topic, data, now, publish_time_for(stamp, now))
+
+    def _guarded(self, fn, *args) -> None:
+        """fn(*args); if the file cannot be written, say why on /diagnostics (the log may be
+        on the same full disk) and end the process with EXIT_WRITE_FAILED."""
+        try:
+            fn(*args)
+        except RecordingWriteFailed as exc:
+            self.status_pub.publish(status_array(
+                self.get_clock().now().to_msg(), 'recorder', str(exc), {},
+                level=diagnostics.ERROR, hardware_id=os.path.basename(self.output)))
+            try:
+                self.get_logger().fatal(str(exc))
+            except OSError:
+                pass
+            raise SystemExit(EXIT_WRITE_FAILED) from None
 
     def _status(self) -> None:
         total = sum(s.count for s in self.writer.stats.values())
@@ -204,7 +225,7 @@ class Recorder(Node):
             hardware_id=os.path.basename(self.output)))
 
     def close(self) -> None:
-        self.writer.finish()
+        self._guarded(self.writer.finish)
 
 
 def main(args=None) -> int:
