@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   msg/JointReference.msg
   msg/SwingEstimate.msg
   msg/CoilCommand.msg
+  msg/ActiveGait.msg
   DEPENDENCIES std_msgs
 )
 

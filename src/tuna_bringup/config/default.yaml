@@ -4,7 +4,7 @@
 # against its owner. Ranges are the nodes' own: `tuna run` refuses what a node would.
 name: ''              # run folder under runs/; empty: a time stamp
 runs_dir: runs
-duration: 10.0        # s of simulated time
+duration: 10.0        # s of simulated time (wall time with the board); 0: until stopped
 seed: 0
 namespace: /tuna
 domain_id: null       # ROS_DOMAIN_ID of the run; null: the environment's (or 0)
@@ -36,6 +36,12 @@ cpg:
   convergence_time: 0.5   # s
   heading_mode: 'off'     # off | heading (the head gyro holds heading_target)
   heading_target: 0.0     # rad, relative to the heading at the start
+
+schedule: []          # changes at times since the start (s), e.g. (README, *Scheduled runs*):
+#   - at: 6.0
+#     gait: {frequency: 2.0}    # any of the gait keys above
+#   - at: 12.0
+#     heading: 0.5              # rad, hold this heading from now on ('off': no heading loop)
 
 view:                 # the live Foxglove view of the run (tuna run --view; docs/view.md)
   enabled: false

@@ -21,6 +21,7 @@ def test_file_then_flags(tmp_path):
 
 @pytest.mark.parametrize('over,needle', [
     ({'duration': -1.0}, 'duration'),
+    ({'duration': 3601.0}, 'duration'),
     ({'gait': {'frequency': float('nan')}}, 'finite'),
     ({'gait': {'frequency': 9.0}}, 'gait.frequency'),
     ({'gait': {'amplitudes': [0.5, 0.2, 0.1], 'offsets': [0.2, 0, 0]}}, 'joint limit'),
@@ -32,6 +33,62 @@ def test_refusals(over, needle):
     with pytest.raises(ValueError) as err:
         config.load_config(None, over)
     assert needle in str(err.value)
+
+
+def test_duration_zero_runs_until_stopped():
+    from tuna_bringup import launcher
+    cfg = config.load_config(None, {'duration': 0.0})
+    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
+    assert sim.params['duration'] == 0.0   # the simulator's "no end"
+
+
+SCHEDULE = [{'at': 1.0, 'gait': {'frequency': 2.0, 'phase_lag_pi': 0.25}},
+            {'at': 2.0, 'heading': 0.5}, {'at': 2.5, 'heading': 'off'},
+            {'at': 3.0, 'gait': {'amplitudes': [0.2, 0.2, 0.1]}}]
+
+
+def test_a_schedule_reaches_the_cpg_in_its_units():
+    import json
+    import math
+    from tuna_bringup import launcher
+    cfg = config.load_config(None, {'schedule': SCHEDULE})
+    cpg = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'cpg')
+    got = json.loads(cpg.params['schedule'])
+    assert got[0] == {'at': 1.0, 'gait': {'frequency': 2.0, 'phase_lag': 0.25 * math.pi}}
+    assert got[1] == {'at': 2.0, 'heading': 0.5} and got[2] == {'at': 2.5, 'heading': 'off'}
+    assert got[3]['gait'] == {'amplitudes': [0.2, 0.2, 0.1]}
+    # No schedule: the parameter is empty.
+    cpg = next(n for n in launcher.graph_nodes(config.load_config(), '/tmp/x.mcap')
+               if n.name == 'cpg')
+    assert cpg.params['schedule'] == ''
+
+
+@pytest.mark.parametrize('schedule,needle', [
+    ([{'at': 2.0, 'gait': {'frequency': 2.0}}, {'at': 2.0, 'gait': {'frequency': 1.0}}],
+     'schedule entry 2 (at 2 s): times must increase'),
+    ([{'at': 3.0, 'heading': 0.1}, {'at': 1.0, 'heading': 0.2}], 'times must increase'),
+    # A gait the cpg would refuse: the merged gait, checked with the cpg's own checks.
+    ([{'at': 1.0, 'gait': {'offsets': [0.4, 0.0, 0.0]}}],
+     'schedule entry 1 (at 1 s): the cpg would refuse the gait: joint 1'),
+    ([{'at': 1.0, 'gait': {'frequency': 9.0}}], 'frequency'),
+    ([{'at': 1.0, 'gait': {'amplitudes': [0.1, 0.1]}}], 'amplitude'),
+    ([{'at': 1.0, 'gait': {'speed': 2.0}}], "unknown gait key 'speed'"),
+    ([{'at': 1.0, 'gait': {'frequency': 'fast'}}], 'finite number'),
+    ([{'at': 1.0, 'heading': 4.0}], 'heading must be'),
+    ([{'at': -1.0, 'heading': 0.1}], 'at must be'),
+    ([{'at': 1.0}], 'changes nothing'),
+    ([{'at': 1.0, 'gait': {'frequency': 2.0}, 'speed': 1}], "unknown key(s) 'speed'"),
+    ([{'at': 12.0, 'gait': {'frequency': 2.0}}], 'not before the end of the run'),
+    ({'at': 1.0}, 'schedule must be a list'),
+])
+def test_a_schedule_is_refused_with_the_reason(schedule, needle):
+    with pytest.raises(ValueError) as err:
+        config.load_config(None, {'schedule': schedule})
+    assert needle in str(err.value)
+
+
+def test_an_open_ended_run_takes_a_schedule_at_any_time():
+    config.load_config(None, {'duration': 0.0, 'schedule': [{'at': 100.0, 'heading': 0.1}]})
 
 
 def test_parse_list():
@@ -48,14 +105,12 @@ def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in()
     sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     got = {k: v for k, v in sim.params.items() if k.startswith('start_subscribers_')}
     # /clock: cpg, three controllers, recorder, launcher; joint states: controllers, recorder,
-    # state publisher; odom: recorder, launcher, state publisher.
+    # state publisher; imu: recorder, cpg (its gyro heading counts from the start, whatever
+    # its heading mode); odom: recorder, launcher, state publisher.
     assert got == {'start_subscribers_clock': 6, 'start_subscribers_joint_states': 5,
-                   'start_subscribers_imu': 1, 'start_subscribers_odom': 3}
+                   'start_subscribers_imu': 2, 'start_subscribers_odom': 3}
     # Each coil-command reader must have matched its controller too.
     assert sim.params['start_publishers_inputs'] == 1
-    cfg['cpg']['heading_mode'] = 'heading'
-    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
-    assert sim.params['start_subscribers_imu'] == 2
 
 
 # ---------------------------------------------------------------- what the nodes would refuse
@@ -97,7 +152,7 @@ def _param_setters():
 DERIVED = {'use_sim_time', 'autostart', 'frame_prefix', 'start_publishers_inputs',
            'joints', 'env', 'fin_joint', 'timing', 'correction_prior_env', 'heading_mode',
            'swing_correction', 'amplitudes', 'offsets', 'drive_mode', 'mode', 'estimator',
-           'pairing', 'odometry'}
+           'pairing', 'odometry', 'schedule'}
 
 
 def _outside(spec):
@@ -139,7 +194,7 @@ def test_a_value_outside_any_nodes_range_is_refused_by_the_configuration():
                 bad = config.merge(cfg, setters[key](value))
                 reasons = config.validate(bad)
                 if key == 'duration':
-                    # The run's own range is narrower: (0, 3600] s against [0, 1e6].
+                    # The run's own range is narrower: [0, 3600] s against [0, 1e6].
                     assert any(r.startswith('duration') for r in reasons), reasons
                     continue
                 # The setter reaches the parameter, and the node's range refuses it.
@@ -235,7 +290,7 @@ def _owners():
 # What only the run has (no core or node default to agree with), and where the run's default
 # differs on purpose from a node's own.
 RUN_ONLY = {'name', 'runs_dir', 'duration', 'domain_id', 'backend', 'port', 'view.enabled',
-            'view.host', 'view.port', 'view.allow'}
+            'view.host', 'view.port', 'view.allow', 'schedule'}
 DIFFERENT = {
     # The run closes the loop over the whole graph (the cpg's gait corrector, set by the
     # launcher with swing_correction); a joint controller started alone stays in open loop.

@@ -57,3 +57,41 @@ def second_half(t: Sequence[float]) -> np.ndarray:
         return np.zeros(0, dtype=bool)
     mid = 0.5 * (t[0] + t[-1])
     return t >= mid
+
+
+def estimate_frequency(t: np.ndarray, theta: np.ndarray, guess: float,
+                       span: float = 0.3, steps: int = 121,
+                       min_periods: float = 1.5) -> float:
+    """The swing frequency (Hz) near ``guess``: the sinusoid fit of least residual over
+    guess x (1 +- span), refined by a parabola through the best three. NaN with fewer than
+    ``min_periods`` swings of samples (a shorter window does not tell the frequency) or when
+    the best fit lies on the edge of the range."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 8 or not guess > 0 or (t[-1] - t[0]) * guess < min_periods:
+        return float('nan')
+    grid = np.linspace(guess * (1.0 - span), guess * (1.0 + span), steps)
+    resid = np.array([fit_swing(t, theta, f).rms_residual for f in grid])
+    k = int(np.argmin(resid))
+    if not 0 < k < steps - 1:
+        return float('nan')
+    a, b, c = resid[k - 1:k + 2]
+    den = a - 2.0 * b + c
+    step = grid[1] - grid[0]
+    return float(grid[k] + (0.5 * (a - c) / den * step if den > 0 else 0.0))
+
+
+def segment_bounds(stamps: Sequence[float], t_first: float, t_last: float) -> list:
+    """[(start, end, i)]: the stretches of a run between changes at ``stamps`` (s, ascending;
+    i the index of the change that began each), within [t_first, t_last]. Of changes at one
+    instant the last counts; a change after t_last starts nothing."""
+    out = []
+    for i, s in enumerate(stamps):
+        start = max(float(s), t_first)
+        if start > t_last:
+            break
+        if out and out[-1][0] >= start:
+            out.pop()   # a change at the same instant (or before the data) replaces it
+        if out:
+            out[-1] = (out[-1][0], start, out[-1][2])
+        out.append((start, t_last, i))
+    return out

@@ -1,5 +1,5 @@
-"""The `tuna` command: run, info, replay, report, sweep, topic, node, param, emulator
-(``./tuna --help``)."""
+"""The `tuna` command: run, info, replay, report, sweep, topic, node, param, stop, gait,
+heading, emulator (``./tuna --help``)."""
 
 import argparse
 import math
@@ -202,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser('run', help='run the graph (simulator or fish), record it, summarise')
     r.add_argument('--config', help='YAML file overriding the defaults')
     r.add_argument('--duration', type=float,
-                   help=f'simulated seconds (default {d["duration"]:g})')
+                   help=f'simulated seconds (default {d["duration"]:g}; 0: until Ctrl-C or '
+                   'tuna stop)')
     r.add_argument('--frequency', type=float,
                    help=f'swing frequency, Hz (default {dg["frequency"]:g})')
     r.add_argument('--phase-lag-pi', type=float, help='phase lag between joints, units of pi '
@@ -282,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .introspect import add_parsers as add_introspection
     add_introspection(sub)   # topic, node, param
+    from .live import add_parsers as add_live
+    add_live(sub)            # stop, gait, heading
 
     # The board emulator keeps its own options (tuna_sim.emulator); main() hands them over.
     sub.add_parser('emulator', add_help=False,

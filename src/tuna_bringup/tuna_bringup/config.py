@@ -13,7 +13,7 @@ import re
 from typing import Any, Dict, List, Optional
 
 from tuna_common import constants
-from tuna_cpg import node_params as cpg_params
+from tuna_cpg import node_params as cpg_params, schedule as schedule_mod
 from tuna_description import node_params as state_publisher_params
 from tuna_joint_control import node_params as controller_params
 from tuna_joint_control.protocol import N_JOINTS as BOARD_JOINTS
@@ -34,6 +34,7 @@ HEADING_MODES = ('off', 'heading')
 # What the live view may let its clients do (view_core.CAPABILITIES; none by default).
 VIEW_CAPABILITIES = ('client_publish', 'parameters')
 JOINT_LIMIT = constants.JOINT_STOP_RAD  # rad, the joint stops
+MAX_DURATION_S = 3600.0  # s, the longest run with an end (0: no end, until stopped)
 
 # Each node of the graph with a parameter table: its specs and its checks across parameters.
 NODE_PARAMS = {
@@ -135,7 +136,8 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
             p.append(f'{path} = {value} is outside {"(" if open_lo else "["}{lo}, {hi}]')
 
     # What the launcher alone uses.
-    number('duration', cfg.get('duration'), 0.0, 3600.0, open_lo=True)
+    # 0: until stopped (Ctrl-C or tuna stop).
+    number('duration', cfg.get('duration'), 0.0, MAX_DURATION_S)
     if not isinstance(cfg.get('seed'), int) or isinstance(cfg.get('seed'), bool):
         p.append('seed must be an integer')
         bad.append('seed')
@@ -179,6 +181,8 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
     choice('cpg.heading_mode', cp.get('heading_mode'), HEADING_MODES)
     number('cpg.heading_target', cp.get('heading_target'))
     _validate_view(cfg.get('view'), ref['view'], p)
+    if _validate_schedule(cfg, ref, p):
+        bad.append('schedule')
     good = copy.deepcopy(cfg)
     good['view'] = ref['view']
     for path in bad:
@@ -235,6 +239,62 @@ def _validate_view(v: Any, ref: Dict[str, Any], p: List[str]) -> None:
     allow = v.get('allow', [])
     if not isinstance(allow, list) or any(a not in VIEW_CAPABILITIES for a in allow):
         p.append(f'view.allow must be a list of {", ".join(VIEW_CAPABILITIES)} (got {allow!r})')
+
+
+# A schedule entry's gait keys in the configuration's units -> the cpg node's.
+_SCHEDULE_GAIT = {'frequency': ('frequency', 1.0), 'phase_lag_pi': ('phase_lag', math.pi),
+                  'amplitudes': ('amplitudes', None), 'offsets': ('offsets', None),
+                  'drive_mode': ('drive_mode', None)}
+
+
+def schedule_node_entries(schedule: Any) -> Any:
+    """The configuration's schedule in the cpg node's units (phase_lag_pi -> phase_lag rad);
+    what is not a well-formed entry is passed on as it is, for the checks to name."""
+    if not isinstance(schedule, list):
+        return schedule
+    out = []
+    for item in schedule:
+        if isinstance(item, dict) and isinstance(item.get('gait'), dict):
+            gait = {}
+            for key, value in item['gait'].items():
+                name, scale = _SCHEDULE_GAIT.get(key, (key, None))
+                gait[name] = value * scale if scale is not None and _num(value) else value
+            item = dict(item, gait=gait)
+        out.append(item)
+    return out
+
+
+def schedule_json(cfg: Dict[str, Any]) -> str:
+    """The cpg node's schedule parameter ('' for none) from a valid configuration."""
+    entries, _ = schedule_mod.parse(schedule_node_entries(cfg.get('schedule') or []))
+    return schedule_mod.to_json(entries)
+
+
+def _validate_schedule(cfg: Dict[str, Any], ref: Dict[str, Any], p: List[str]) -> bool:
+    """The schedule's own form (keys, types, its end); the gaits it leads to are the cpg's to
+    check (node_problems). True if it is too malformed to hand the node."""
+    sched = cfg.get('schedule', [])
+    if sched is None:
+        return False
+    if not isinstance(sched, list):
+        p.append(f'schedule must be a list of entries (got {sched!r})')
+        return True
+    before = len(p)
+    for i, item in enumerate(sched, 1):
+        if isinstance(item, dict) and isinstance(item.get('gait'), dict):
+            p.extend(f'schedule entry {i}: unknown gait key {k!r} (known: '
+                     f'{", ".join(_SCHEDULE_GAIT)})' for k in item['gait']
+                     if k not in _SCHEDULE_GAIT)
+    if len(p) > before:
+        return True
+    entries, why = schedule_mod.parse(schedule_node_entries(sched))
+    p.extend(why)
+    duration = cfg.get('duration')
+    if _num(duration) and duration > 0:
+        p.extend(f'schedule entry {i} (at {e.at:g} s): not before the end of the run '
+                 f'(duration {duration:g} s)' for i, e in enumerate(entries, 1)
+                 if e.at >= duration)
+    return bool(why)
 
 
 def n_joints(cfg: Dict[str, Any]) -> int:

@@ -3,8 +3,14 @@
 Every node runs in its own process with its log in runs/<name>/logs/. The launcher itself is an
 rclpy node: it publishes the gait command, waits until every expected publisher and subscriber
 of the graph has matched, starts the simulator's clock, follows /clock until the run's duration
-of simulated time has passed, then stops the nodes (the recorder last) and summarises the
-recording.
+of simulated time has passed (with duration 0 until it is stopped), then stops the graph and
+summarises the recording.
+
+A run ends in one way whatever ends it (its duration, Ctrl-C, or ``tuna stop``, which calls
+the launcher's ``launcher/stop`` service): coils off first (every joint controller's
+``coils_enabled`` parameter cleared, and the launcher waits until each joint has commanded
+0 V with its coil disabled), then the nodes are stopped (SIGINT; the recorder last, so the
+file is closed), then the summary is written.
 """
 
 from dataclasses import dataclass
@@ -13,6 +19,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
@@ -24,6 +31,7 @@ from . import config as config_mod
 
 WAIT_GRAPH_S = 60.0     # wall time allowed for the graph to come up
 STOP_GRACE_S = 10.0     # wall time a node gets to exit after SIGINT
+COILS_OFF_S = 2.0       # wall time allowed for the coils-off answers and commands
 
 
 class RunFailed(Exception):
@@ -62,6 +70,7 @@ CONFIG_SOURCE = {
     'frequency': 'gait.frequency', 'phase_lag': 'gait.phase_lag_pi',
     'amplitudes': 'gait.amplitudes', 'offsets': 'gait.offsets', 'drive_mode': 'gait.drive_mode',
     'mode': 'controller.mode', 'estimator': 'controller.estimator', 'pairing': 'backend',
+    'schedule': 'schedule',
 }
 
 
@@ -101,7 +110,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
         heading_mode=cfg['cpg']['heading_mode'],
         heading_target=float(cfg['cpg']['heading_target']),
         swing_correction=c['mode'] == 'closed_loop',
-        correction_prior_env=s['env'], **gait)))
+        correction_prior_env=s['env'], schedule=config_mod.schedule_json(cfg), **gait)))
     for i in range(1, n + 1):
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
                               dict(sim_time, joint_index=i, mode=c['mode'],
@@ -137,9 +146,11 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     sp = {'state_publisher'}
     g = {
         'joint_states': (src, ctrls | rec | sp),
-        'imu': (src, rec | ({'cpg'} if cfg['cpg']['heading_mode'] != 'off' else set())),
+        # The cpg integrates the gyro heading from the start, whatever its heading mode.
+        'imu': (src, rec | {'cpg'}),
         'odom': (src, rec | {'launcher'} | sp),
-        'gait_command': ({'launcher'}, {'cpg'} | rec | sp),
+        'gait_command': ({'launcher'}, {'cpg'} | rec),
+        'active_gait': ({'cpg'}, rec | sp),
         '/tf': (sp, rec),
         '/tf_static': (sp, rec),
         'robot_description': (sp, rec),
@@ -186,6 +197,13 @@ class Run:
         self.speed = 0.0
         self.msg_rate = 0
         self.interrupted = False
+        self.stop_requested = False   # launcher/stop was called
+        self.started = False          # the graph was started (the simulator or the link)
+        self.ended = ''               # '', duration, stop, interrupted
+        self.node = None
+        self.rclpy = None
+        self._executor = None
+        self._spinner = None
 
     # ------------------------------------------------------------------ processes
     def start_processes(self, env: Dict[str, str]) -> None:
@@ -248,9 +266,11 @@ class Run:
 
     # ------------------------------------------------------------------ the run
     def execute(self) -> None:
+        """Bring the graph up, start it, follow it until its end (its duration, a stop request
+        or Ctrl-C). The launcher node stays up for :meth:`coils_off` and :meth:`close`."""
         import rclpy
-        from rclpy.executors import ExternalShutdownException
         from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
@@ -258,8 +278,13 @@ class Run:
         from tuna_common import names, qos
         from tuna_msgs.msg import GaitCommand
 
-        rclpy.init(args=['--ros-args', '-r', f'__ns:={self.ns}'])
-        node = Node('launcher')
+        # No rclpy signal handler: Ctrl-C raises KeyboardInterrupt and leaves the context
+        # usable, so the coils are switched off through it before the graph stops.
+        rclpy.init(args=['--ros-args', '-r', f'__ns:={self.ns}'],
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.rclpy = rclpy
+        self.node = node = Node('launcher')
+        node.create_service(Trigger, 'launcher/stop', self._on_stop)
         try:
             g = self.cfg['gait']
             gp = node.create_publisher(GaitCommand, names.GAIT_COMMAND, qos.LATCHED)
@@ -313,17 +338,98 @@ class Run:
                         raise RunFailed('the simulator refused to start: ' + why)
                     self.check_processes()
                     time.sleep(0.05)
+            self.started = True
             self._follow(node, rclpy)
+            if self.ended == 'stop':
+                print('stop requested (tuna stop): stopping the graph', file=sys.stderr)
             # Let the last samples reach the recorder before the nodes go.
             t_end = time.monotonic() + 0.3
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
+        except KeyboardInterrupt:
             self.interrupted = True
+            self.ended = 'interrupted'
             print('\ninterrupted: stopping the graph', file=sys.stderr)
-        finally:
-            node.destroy_node()
-            rclpy.try_shutdown()
+
+    def _on_stop(self, request, response):
+        """launcher/stop (tuna stop): end the run as Ctrl-C does."""
+        response.success = True
+        if self.ended:
+            response.message = f'run {self.name} is already stopping ({self.ended})'
+        else:
+            self.stop_requested = True
+            response.message = (f'stopping run {self.name}: coils off, then the graph; '
+                                f'summary in {os.path.join(self.run_dir, "summary.txt")}')
+        return response
+
+    def coils_off(self) -> None:
+        """Every joint controller commands 0 V with its coil disabled: their coils_enabled
+        parameter is cleared, then (while the graph still steps) the launcher waits until each
+        joint's coil command says so. The launcher node spins in a thread from here on, so a
+        second ``tuna stop`` gets its answer while the graph stops."""
+        if self.node is None:
+            return
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from tuna_common import names
+        from tuna_msgs.msg import CoilCommand
+        node = self.node
+        self._executor = SingleThreadedExecutor()
+        self._executor.add_node(node)
+        self._spinner = threading.Thread(target=self._executor.spin, name='launcher-spin',
+                                         daemon=True)
+        self._spinner.start()
+        if not self.started:
+            return   # nothing was driven yet
+        n = config_mod.n_joints(self.cfg)
+        off = set()
+
+        def on_command(m):
+            if not m.enable and m.voltage == 0.0:
+                off.add(m.joint_index)
+
+        volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+        subs = [node.create_subscription(CoilCommand, names.coil_command(i), on_command,
+                                         volatile) for i in range(1, n + 1)]
+        request = SetParameters.Request(
+            parameters=[Parameter('coils_enabled', value=False).to_parameter_msg()])
+        deadline = time.monotonic() + COILS_OFF_S
+        futures = {}
+        for i in range(1, n + 1):
+            client = node.create_client(SetParameters, f'joint{i}_controller/set_parameters')
+            if client.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+                futures[i] = client.call_async(request)
+        while time.monotonic() < deadline and not all(f.done() for f in futures.values()):
+            time.sleep(0.01)
+        told = sorted(i for i, f in futures.items()
+                      if f.done() and f.result().results and f.result().results[0].successful)
+        # A lockstep simulator that reached the run's end steps no more, so no command comes.
+        stepping = self.cfg['backend'] == 'hbridge' or self.ended != 'duration'
+        while stepping and time.monotonic() < deadline and not off >= set(told):
+            time.sleep(0.01)
+        missing = [i for i in range(1, n + 1) if i not in told]
+        if missing:
+            print(f'warning: joint controller(s) {missing} did not answer the coils-off '
+                  'request', file=sys.stderr)
+        elif stepping and not off >= set(told):
+            print(f'warning: no 0 V command seen from joint(s) {sorted(set(told) - off)} '
+                  f'within {COILS_OFF_S:g} s', file=sys.stderr)
+        for sub in subs:
+            node.destroy_subscription(sub)
+
+    def close(self) -> None:
+        """The launcher node leaves the graph (``tuna stop`` waits for that)."""
+        if self.node is None:
+            return
+        if self._executor is not None:
+            self._executor.shutdown(timeout_sec=1.0)
+            self._spinner.join(timeout=2.0)
+        self.node.destroy_node()
+        self.node = None
+        self.rclpy.try_shutdown()
 
     def _wait_for_graph(self, node, rclpy) -> None:
         expected = expected_graph(self.cfg)
@@ -349,7 +455,7 @@ class Run:
     def _wait_until_ready(self, node, rclpy, ready) -> None:
         """Until a node's ready service answers success: the recorder once it has matched
         every publisher (what is published before is missing from the recording), the state
-        publisher once it has the gait command (for its first caption). Else two lockstep
+        publisher once it has the cpg's active gait (for its first caption). Else two lockstep
         runs would not record the same."""
         who = ready.srv_name.rsplit('/', 2)[-2]
         if not ready.wait_for_service(timeout_sec=10.0):
@@ -389,7 +495,11 @@ class Run:
         # With the board there is no /clock: the run lasts `duration` of wall time from here.
         wall0 = time.monotonic() if self.cfg['backend'] == 'hbridge' else None
         last_progress = (time.monotonic(), self.sim_time)
-        while self.sim_time < duration - 0.5 * period:
+        open_ended = duration <= 0.0
+        while open_ended or self.sim_time < duration - 0.5 * period:
+            if self.stop_requested:
+                self.ended = 'stop'
+                break
             rclpy.spin_once(node, timeout_sec=0.05)
             self.check_processes()
             now = time.monotonic()
@@ -401,13 +511,16 @@ class Run:
                 raise RunFailed(f'simulated time stalled at {self.sim_time:.3f} s for 30 s')
             if self.status and now - last_print > (0.2 if tty else 2.0):
                 last_print = now
-                line = (f't = {self.sim_time:6.2f} / {duration:.2f} s   speed '
+                end = 'until stopped' if open_ended else f'/ {duration:.2f} s'
+                line = (f't = {self.sim_time:6.2f} {end}   speed '
                         f'{self.speed:+.3f} m/s   {self.msg_rate:5d} msg/s')
                 if tty:
                     sys.stderr.write('\r' + line + '   ')
                 else:
                     sys.stderr.write(line + '\n')
                 sys.stderr.flush()
+        else:
+            self.ended = 'duration'
         if tty:
             sys.stderr.write('\n')
 
@@ -447,7 +560,17 @@ def launch(cfg: Dict, status: bool = True) -> int:
         print(f'error: {exc}', file=sys.stderr)
         code = 1
     finally:
-        codes = run.stop_processes()
+        # From here on the graph stops in order whatever happens: a further Ctrl-C is
+        # ignored (it would leave the recording open and the coils on).
+        previous = signal.signal(signal.SIGINT, _still_stopping)
+        try:
+            try:
+                run.coils_off()
+            except Exception as exc:  # noqa: B902 - the nodes must be stopped regardless
+                print(f'warning: coils off failed: {exc}', file=sys.stderr)
+            codes = run.stop_processes()
+        finally:
+            signal.signal(signal.SIGINT, previous)
     wall = time.monotonic() - wall0
     if code == 0 and codes.get('recorder') not in (0, None):
         print(f'error: the recorder exited with code {codes["recorder"]}; log: '
@@ -458,6 +581,7 @@ def launch(cfg: Dict, status: bool = True) -> int:
             s = summarize(run.mcap, cfg)
             s['wall_time_s'] = wall
             s['interrupted'] = run.interrupted
+            s['ended'] = run.ended or 'failed'
             text = format_summary(s, run_dir) + f'\nwall time {wall:.1f} s'
             print(text)
             with open(os.path.join(run_dir, 'summary.txt'), 'w', encoding='utf-8') as f:
@@ -467,4 +591,9 @@ def launch(cfg: Dict, status: bool = True) -> int:
         except Exception as exc:  # noqa: B902 - a summary failure must not hide the run
             print(f'error: could not summarise {run.mcap}: {exc}', file=sys.stderr)
             code = code or 1
+    run.close()
     return 130 if run.interrupted and code == 0 else code
+
+
+def _still_stopping(signum, frame) -> None:
+    print('\nstill stopping the graph (the recorder closes the file last)', file=sys.stderr)

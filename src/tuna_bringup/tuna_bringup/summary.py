@@ -1,4 +1,10 @@
-"""The one-screen summary of a run, computed from its recording (not from live data)."""
+"""The one-screen summary of a run, computed from its recording (not from live data).
+
+A run whose gait changed (its schedule, ``tuna gait``, ``tuna heading``) is summarised per
+segment: the stretches between the changes the cpg recorded on active_gait, each with what
+was commanded and what was achieved over the second half of the segment (after the change
+has settled), as the whole run's figures are over its second half.
+"""
 
 from dataclasses import dataclass, field
 import math
@@ -9,7 +15,8 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from tuna_sim.params import BodyParams
 
-from .analysis import fit_swing, mean_speed, phase_lag, second_half
+from .analysis import (estimate_frequency, fit_swing, mean_speed, phase_lag, second_half,
+                       segment_bounds)
 from .bagfile import RecordingInfo, RecordingReader
 from .msgdefs import message_class
 
@@ -44,6 +51,7 @@ class RunData:
     coil_v: Dict[int, np.ndarray] = field(default_factory=dict)
     estimates: Dict[int, list] = field(default_factory=dict)
     sim_status: Dict[str, str] = field(default_factory=dict)  # the simulator's last values
+    active: List[Dict[str, Any]] = field(default_factory=list)  # active_gait, in stamp order
 
 
 def load_run(path: str, namespace: str = '/tuna') -> RunData:
@@ -83,6 +91,14 @@ def load_run(path: str, namespace: str = '/tuna') -> RunData:
         d.coil_v[i] = np.array([c.voltage for c in coils])
         d.estimates[i] = _decode(by_topic.get(f'{ns}/joint{i}/swing_estimate', []),
                                  'tuna_msgs/msg/SwingEstimate')
+    for m in _decode(by_topic.get(f'{ns}/active_gait', []), 'tuna_msgs/msg/ActiveGait'):
+        d.active.append({
+            't': _t(m.header.stamp), 'frequency': float(m.frequency),
+            'phase_lag': float(m.phase_lag), 'amplitudes': [float(a) for a in m.amplitude],
+            'offsets': [float(o) for o in m.offset], 'drive_mode': int(m.drive_mode),
+            'heading_mode': m.heading_mode, 'heading_target': float(m.heading_target),
+            'source': m.source, 'schedule_entry': int(m.schedule_entry)})
+    d.active.sort(key=lambda a: a['t'])
     for arr in _decode(by_topic.get('/diagnostics', []), 'diagnostic_msgs/msg/DiagnosticArray'):
         for st in arr.status:
             if st.name == f'{ns}/sim':
@@ -119,31 +135,114 @@ def summarize(path: str, cfg: Dict[str, Any], namespace: Optional[str] = None,
         out['distance_m'] = float(np.hypot(*(d.odom_xy[-1] - d.odom_xy[0])))
         last = d.odom_t >= d.odom_t[-1] - 1.0
         out['heading_rad'] = float(np.mean(d.odom_yaw[last]))  # mean over the last second
-    gait = cfg['gait']
-    f = float(gait['frequency'])
-    lag_cmd = float(gait['phase_lag_pi']) * math.pi
-    joints = []
-    if d.joint_t.size and f > 0:
+    segments = segment_summaries(d)
+    if segments:
+        out['segments'] = segments
+        out['joints'] = segments[-1]['joints']   # the last gait (one segment: the run)
+    else:   # a recording without active_gait: the configuration's gait
+        gait = cfg['gait']
         h = second_half(d.joint_t)
-        fits = [fit_swing(d.joint_t[h], d.joint_pos[h, i], f)
-                for i in range(len(d.joint_names))]
-        for i, fit in enumerate(fits):
-            row = {'joint': i + 1,
-                   'amplitude_cmd': float(gait['amplitudes'][i]),
-                   'offset_cmd': float(gait['offsets'][i]),
-                   'amplitude': fit.amplitude if fit else float('nan'),
-                   'offset': fit.offset if fit else float('nan')}
-            if i > 0 and fits[i - 1] and fit:
-                row['phase_lag_cmd_pi'] = lag_cmd / math.pi
-                row['phase_lag_pi'] = phase_lag(fits[i - 1].phase, fit.phase) / math.pi
-            joints.append(row)
-    out['joints'] = joints
+        out['joints'] = _joint_rows(d, h, float(gait['frequency']),
+                                    float(gait['phase_lag_pi']) * math.pi,
+                                    gait['amplitudes'], gait['offsets'])
     for key in ('real_time_factor', 'physics_real_time_factor'):
         try:
             out['sim_' + key] = float(d.sim_status[key])
         except (KeyError, ValueError):
             pass
     return out
+
+
+def _joint_rows(d: RunData, mask: np.ndarray, f: float, lag_cmd: float,
+                amplitudes: List[float], offsets: List[float]) -> List[Dict[str, Any]]:
+    """Per joint: amplitude and offset achieved (a swing fit at the commanded frequency over
+    the samples of ``mask``) against commanded, and the phase lag behind the joint before."""
+    joints: List[Dict[str, Any]] = []
+    if not d.joint_t.size or not f > 0 or mask.sum() < 4:
+        return joints
+    fits = [fit_swing(d.joint_t[mask], d.joint_pos[mask, i], f)
+            for i in range(len(d.joint_names))]
+    for i, fit in enumerate(fits):
+        row = {'joint': i + 1,
+               'amplitude_cmd': float(amplitudes[i]) if i < len(amplitudes) else float('nan'),
+               'offset_cmd': float(offsets[i]) if i < len(offsets) else float('nan'),
+               'amplitude': fit.amplitude if fit else float('nan'),
+               'offset': fit.offset if fit else float('nan')}
+        if i > 0 and fits[i - 1] and fit:
+            row['phase_lag_cmd_pi'] = lag_cmd / math.pi
+            row['phase_lag_pi'] = phase_lag(fits[i - 1].phase, fit.phase) / math.pi
+        joints.append(row)
+    return joints
+
+
+def segment_summaries(d: RunData) -> List[Dict[str, Any]]:
+    """Commanded against achieved per segment of the run (between the gait changes recorded
+    on active_gait), achieved over the second half of each segment."""
+    if not d.active or not d.joint_t.size:
+        return []
+    out = []
+    bounds = segment_bounds([a['t'] for a in d.active], float(d.joint_t[0]),
+                            float(d.joint_t[-1]))
+    for k, (start, end, i) in enumerate(bounds, 1):
+        a = d.active[i]
+        mid = 0.5 * (start + end)
+        mask = (d.joint_t >= mid) & (d.joint_t <= end)
+        seg: Dict[str, Any] = {
+            'segment': k, 'start_s': start, 'end_s': end, 'source': a['source'],
+            'schedule_entry': a['schedule_entry'],
+            'frequency_cmd_hz': a['frequency'],
+            'frequency_hz': (estimate_frequency(d.joint_t[mask], d.joint_pos[mask, 0],
+                                                a['frequency'])
+                             if mask.sum() >= 8 else float('nan')),
+            'phase_lag_cmd_pi': a['phase_lag'] / math.pi,
+            'amplitudes_cmd': a['amplitudes'], 'offsets_cmd': a['offsets'],
+            'drive_mode': a['drive_mode'], 'heading_mode': a['heading_mode'],
+            'heading_cmd_rad': a['heading_target'] if a['heading_mode'] == 'heading' else None,
+            'joints': _joint_rows(d, mask, a['frequency'], a['phase_lag'], a['amplitudes'],
+                                  a['offsets']),
+        }
+        if d.odom_t.size:
+            om = (d.odom_t >= mid) & (d.odom_t <= end)
+            seg['mean_speed_mps'] = (mean_speed(d.odom_t[om], d.odom_xy[om, 0],
+                                                d.odom_xy[om, 1]) if om.sum() >= 2
+                                     else float('nan'))
+            seg['heading_rad'] = float(np.mean(d.odom_yaw[om])) if om.any() else float('nan')
+        out.append(seg)
+    return out
+
+
+def _source_text(seg: Dict[str, Any]) -> str:
+    src = seg['source']
+    if src == 'schedule':
+        return f'schedule entry {seg["schedule_entry"]}'
+    return {'parameters': 'initial gait', 'gait_command': 'gait_command topic',
+            'set': 'set at run time'}.get(src, src)
+
+
+def format_segments(s: Dict[str, Any]) -> List[str]:
+    """The per-segment lines of the summary (none for a run of one gait)."""
+    segs = s.get('segments') or []
+    if len(segs) < 2:
+        return []
+    lines = ['segments: achieved over the second half of each / commanded']
+    for seg in segs:
+        lines.append(f'  {seg["segment"]}  {seg["start_s"]:.2f} - {seg["end_s"]:.2f} s  '
+                     f'({_source_text(seg)})')
+        parts = [f'frequency {seg["frequency_hz"]:.3f} / {seg["frequency_cmd_hz"]:.3f} Hz']
+        if 'mean_speed_mps' in seg:
+            parts.append(f'speed {seg["mean_speed_mps"]:.4f} m/s')
+        if 'heading_rad' in seg:
+            parts.append(f'heading {seg["heading_rad"]:+.3f} / {seg["heading_cmd_rad"]:+.3f} rad'
+                         if seg['heading_cmd_rad'] is not None else
+                         f'heading {seg["heading_rad"]:+.3f} rad (not held)')
+        lines.append('     ' + '   '.join(parts))
+        for j in seg['joints']:
+            lag = (f'   lag {j["phase_lag_pi"]:+.3f} / {j["phase_lag_cmd_pi"]:.3f} pi'
+                   if 'phase_lag_pi' in j else '')
+            lines.append(f'     joint {j["joint"]}  amplitude {j["amplitude"]:.4f} / '
+                         f'{j["amplitude_cmd"]:.4f}   offset {j["offset"]:+.4f} / '
+                         f'{j["offset_cmd"]:+.4f}{lag}')
+    return lines
 
 
 def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
@@ -163,7 +262,13 @@ def format_summary(s: Dict[str, Any], run_dir: str = '') -> str:
                         if 'sim_physics_real_time_factor' in s else ''))
     if 'heading_rad' in s:
         lines.append(f'heading           {s["heading_rad"]:+.3f} rad (mean of the last second)')
-    if s['joints']:
+    ended = s.get('ended', 'duration')
+    if ended not in ('duration', ''):
+        lines.append('ended             ' + {'stop': 'by tuna stop',
+                                             'interrupted': 'by Ctrl-C'}.get(ended, ended))
+    segment_lines = format_segments(s)
+    lines.extend(segment_lines)
+    if s['joints'] and not segment_lines:
         lines.append('joint   amplitude (rad)      offset (rad)        phase lag (pi rad)')
         lines.append('        achieved / cmd       achieved / cmd      achieved / cmd')
         for j in s['joints']:

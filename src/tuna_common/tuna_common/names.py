@@ -8,6 +8,7 @@ DEFAULT_NAMESPACE = '/tuna'
 N_JOINTS_DEFAULT = 3
 
 GAIT_COMMAND = 'gait_command'
+ACTIVE_GAIT = 'active_gait'   # the gait the cpg runs (tuna_msgs/ActiveGait, latched)
 JOINT_STATES = 'joint_states'
 IMU = 'imu'
 ODOM = 'odom'

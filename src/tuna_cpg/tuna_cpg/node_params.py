@@ -11,6 +11,7 @@ from typing import Any, Dict, List, Tuple
 from tuna_common import constants as c, names
 from tuna_common.spec import ParamSpec, table
 
+from . import schedule
 from .cpg import CpgConfig, GaitCommand, GaitLimits, validate_command
 from .heading import HeadingControllerConfig
 from .swing_corrector import SwingCorrectorConfig
@@ -53,7 +54,7 @@ CPG = table((
     ParamSpec('heading_mode', 'off',
               'off, heading (hold heading_target) or yaw_rate (hold yaw_rate_target): the '
               'head gyro closes the loop by biasing every zero offset',
-              choices=('off', 'heading', 'yaw_rate')),
+              choices=('off', 'heading', 'yaw_rate'), read_only=False),
     ParamSpec('heading_target', 0.0,
               'heading to hold, relative to the heading at the start (the gyro gives no '
               'absolute heading)', -math.pi, math.pi, unit='rad', read_only=False),
@@ -61,6 +62,11 @@ CPG = table((
               read_only=False),
     ParamSpec('turn_sign', HeadingControllerConfig.turn_sign,
               'sign of the yaw rate a positive common offset bias produces', -1.0, 1.0),
+    ParamSpec('schedule', '',
+              'changes of gait and heading at times since the start, JSON: a list of {"at": '
+              's, "gait": {any of frequency, phase_lag, amplitudes, offsets, drive_mode}, '
+              '"heading": rad or "off"}, times increasing (tuna_cpg.schedule); applied on '
+              "the node's clock; '' for none"),
 ))
 
 
@@ -87,4 +93,12 @@ def problems(values: Dict[str, Any]) -> List[str]:
     out = ['gait: ' + r for r in validate_command(cmd, cfg)]
     if abs(ok.get('turn_sign', 1.0)) != 1.0:
         out.append('turn_sign must be -1 or +1')
+    out.extend(schedule_problems(ok.get('schedule', ''), cmd, cfg))
     return out
+
+
+def schedule_problems(text: str, initial: GaitCommand, cfg: CpgConfig) -> List[str]:
+    """Why the node refuses its schedule parameter (tuna_cpg.schedule): malformed entries,
+    times not increasing, a gait it leads to that the CPG would refuse."""
+    entries, out = schedule.from_json(text)
+    return out + schedule.problems(entries, initial, cfg)

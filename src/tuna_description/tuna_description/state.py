@@ -143,3 +143,32 @@ def gait_text(speed: Optional[float], gait: Optional[Dict[str, object]]) -> str:
         line += (f"\n{gait['frequency']:.2f} Hz  lag {gait['phase_lag'] / math.pi:.2f} pi"
                  f"\nA {amps} rad  {gait['drive_mode']}")
     return line
+
+
+class GaitHistory:
+    """The commanded gaits by the time from which each applies (the cpg's active_gait stamps),
+    so the caption at time t shows the gait that drove the fish up to t: the last one stamped
+    before t, or the first if none is. It does not depend on when a change arrives, as long
+    as it arrives before the next caption is due (lockstep: the cpg publishes it steps ahead).
+    """
+
+    def __init__(self, keep: int = 16) -> None:
+        self._items: List[Tuple[float, Dict[str, Any]]] = []
+        self._keep = keep
+
+    def add(self, t: float, gait: Dict[str, Any]) -> None:
+        self._items.append((t, gait))
+        self._items.sort(key=lambda item: item[0])
+        del self._items[:-self._keep]
+
+    def __bool__(self) -> bool:
+        return bool(self._items)
+
+    def at(self, t: float) -> Optional[Dict[str, Any]]:
+        if not self._items:
+            return None
+        best = self._items[0][1]
+        for when, gait in self._items:
+            if when < t:
+                best = gait
+        return best

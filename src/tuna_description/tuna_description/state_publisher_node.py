@@ -12,7 +12,8 @@ URDF, for this fish's tree, plus what the URDF cannot show):
   launcher sets it with the simulator) all of one stamp go in one message once all have come
   (state.StampGroups), so a lockstep run records the same /tf and markers every time;
 - ``markers`` (visualization_msgs/MarkerArray): the head's trail in odom and a caption with
-  speed and commanded gait, every ``marker_period`` of ROS time;
+  speed and the gait the cpg runs (its ``active_gait``, which follows the schedule and
+  changes at run time: state.GaitHistory), every ``marker_period`` of ROS time;
 - ``body_markers`` (MarkerArray, latched, once): the URDF's meshes as frame-locked
   TRIANGLE_LIST markers in each link frame, so a viewer draws the fish from TF alone, with no
   mesh files to resolve (a recording opened anywhere shows the body).
@@ -34,13 +35,13 @@ from tf2_msgs.msg import TFMessage
 from tuna_common import names, qos
 from tuna_common.node_main import run
 from tuna_common.params import declare_spec
-from tuna_msgs.msg import GaitCommand
+from tuna_msgs.msg import ActiveGait
 from tuna_sim.params import BodyParams
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .geometry import fish_geometry, FRAME_BASE, FRAME_IMU, segment_mesh
 from .node_params import problems, STATE_PUBLISHER
-from .state import (fin_transform, gait_text, moving_transforms, quaternion_yaw,
+from .state import (fin_transform, gait_text, GaitHistory, moving_transforms, quaternion_yaw,
                     StampGroups, static_transforms, Trail, Transform, yaw_quaternion)
 from .urdf import BODY_COLOUR, COLOURS, urdf_xml
 
@@ -62,7 +63,7 @@ class StatePublisher(Node):
         self.geom = fish_geometry(BodyParams(n_joints=n, fin_joint=fin_joint))
         self.trail = Trail(window, spacing)
         self.speed: Optional[float] = None
-        self.gait = None
+        self.gaits = GaitHistory()
         self._last_marker: Optional[float] = None
         # One /tf message per stamp, built once all its sources are in: what it holds and
         # the trail and caption do not depend on delivery order.
@@ -77,7 +78,7 @@ class StatePublisher(Node):
                            if self.markers_on else None)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos.STREAM)
         self.create_subscription(Odometry, names.ODOM, self._on_odom, qos.STREAM)
-        self.create_subscription(GaitCommand, names.GAIT_COMMAND, self._on_gait, qos.LATCHED)
+        self.create_subscription(ActiveGait, names.ACTIVE_GAIT, self._on_gait, qos.LATCHED)
         if self.geom.passive_fin:
             self.create_subscription(JointState, names.FIN_STATE, self._on_fin, qos.STREAM)
 
@@ -124,8 +125,8 @@ class StatePublisher(Node):
         return arr
 
     def _on_ready(self, request, response):
-        response.success = self.gait is not None
-        response.message = 'ready' if response.success else 'no gait command received yet'
+        response.success = bool(self.gaits)
+        response.message = 'ready' if response.success else 'no active gait received yet'
         return response
 
     def _on_joints(self, m: JointState) -> None:
@@ -171,11 +172,12 @@ class StatePublisher(Node):
         if js is not None:
             self._maybe_markers(stamp)
 
-    def _on_gait(self, m: GaitCommand) -> None:
-        self.gait = {'frequency': float(m.frequency), 'phase_lag': float(m.phase_lag),
-                     'amplitudes': [float(a) for a in m.amplitude],
-                     'drive_mode': names.drive_mode_name(m.drive_mode)
-                     if m.drive_mode < len(names.DRIVE_MODES) else '?'}
+    def _on_gait(self, m: ActiveGait) -> None:
+        self.gaits.add(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, {
+            'frequency': float(m.frequency), 'phase_lag': float(m.phase_lag),
+            'amplitudes': [float(a) for a in m.amplitude],
+            'drive_mode': names.drive_mode_name(m.drive_mode)
+            if m.drive_mode < len(names.DRIVE_MODES) else '?'})
 
     def _maybe_markers(self, stamp) -> None:
         if self.marker_pub is None:
@@ -201,7 +203,7 @@ class StatePublisher(Node):
         text.pose.orientation.w = 1.0
         text.scale.z = 0.025
         (text.color.r, text.color.g, text.color.b, text.color.a) = TEXT_COLOUR
-        text.text = gait_text(self.speed, self.gait)
+        text.text = gait_text(self.speed, self.gaits.at(t))
         arr.markers.append(text)
         self.marker_pub.publish(arr)
 

@@ -13,6 +13,9 @@ One instance per joint (parameter joint_index). Pairing of joint states and CPG 
   joint state's stamp. A reference further than stale_timeout from the state gives 0 V.
 
 If no joint state has arrived for stale_timeout of ROS time it commands 0 V and says so.
+With ``coils_enabled`` false (settable at run time; the launcher clears it when a run ends,
+before it stops the graph) every command is 0 V with the coil disabled; the core keeps
+running, so the swing estimates go on.
 """
 
 from dataclasses import replace
@@ -20,6 +23,7 @@ import math
 from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from tuna_common import diagnostics, names, qos
@@ -48,6 +52,8 @@ class JointControllerNode(Node):
         stale = declare_spec(self, c['stale_timeout'])
         swing_loop = declare_spec(self, c['swing_loop'])
         self.pairing = declare_spec(self, c['pairing'])
+        self.coils_enabled = declare_spec(self, c['coils_enabled'])
+        self.add_on_set_parameters_callback(self._on_set)
         servo = ServoGains(**{k: declare_spec(self, c[name]) for k, name in (
             ('kp', 'servo_kp'), ('kd', 'servo_kd'), ('ff_velocity', 'ff_velocity'),
             ('ff_accel', 'ff_accel'))})
@@ -77,6 +83,14 @@ class JointControllerNode(Node):
         self.create_subscription(JointReference, names.joint_reference(self.index),
                                  self._on_reference, qos.STREAM)
         self.create_timer(1.0, self._publish_status)
+
+    def _on_set(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'coils_enabled':
+                self.coils_enabled = bool(p.value)
+                self.get_logger().info('coils ' + ('enabled' if p.value else
+                                                   'off: commanding 0 V, coils disabled'))
+        return SetParametersResult(successful=True)
 
     @staticmethod
     def _ns(stamp) -> int:
@@ -169,9 +183,9 @@ class JointControllerNode(Node):
         if out.stale and not self.stale:
             self.get_logger().warn('joint feedback is stale: commanding 0 V')
         self.stale = out.stale
-        cmd = CoilCommand(joint_index=self.index, voltage=float(out.voltage),
-                          drive_mode=names.drive_mode_code(out.drive_mode),
-                          enable=not out.stale)
+        on = self.coils_enabled and not out.stale
+        cmd = CoilCommand(joint_index=self.index, voltage=float(out.voltage) if on else 0.0,
+                          drive_mode=names.drive_mode_code(out.drive_mode), enable=on)
         cmd.header.stamp = stamp
         cmd.header.frame_id = self.name
         self.cmd_pub.publish(cmd)
@@ -193,9 +207,10 @@ class JointControllerNode(Node):
         self.diag_pub.publish(status_array(
             self.get_clock().now().to_msg(),
             f'{self.get_namespace().rstrip("/")}/{self.get_name()}',
-            'stale feedback: coil off' if self.stale else 'running',
+            'stale feedback: coil off' if self.stale else (
+                'running' if self.coils_enabled else 'coils off'),
             {'mode': self.core.config.mode, 'pairing': self.pairing,
-             'estimator': self.core.config.estimator},
+             'estimator': self.core.config.estimator, 'coils_enabled': self.coils_enabled},
             level=diagnostics.WARN if self.stale else diagnostics.OK))
 
 

@@ -47,4 +47,7 @@ CONTROLLER = table((
               'of error)', 0.0, 5.0),
     ParamSpec('outer_ti', _OUTER.ti, 'amplitude/offset/quadrature PID: integral time',
               0.001, 1000.0, unit='s'),
+    ParamSpec('coils_enabled', True,
+              'false: every coil command is 0 V with the coil disabled (the launcher sets it '
+              'first when the run ends: coils off before the graph stops)', read_only=False),
 ))
