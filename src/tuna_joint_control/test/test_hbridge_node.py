@@ -102,7 +102,11 @@ def test_limits_nan_and_timeouts(rig):
     assert st['voltage_limited'] == 0   # the bridge limited it; the board never saw > 6 V
     # Commands stop: the bridge switches the coils off (the board's watchdog, with the same
     # 100 ms, may get there first) and says so on /diagnostics.
-    time.sleep(0.4)
+    # Spin, not sleep: a status the bridge published in the first 0.1 s (no timeout yet) must
+    # arrive now, not after n is taken (it made this test fail about once in seven runs).
+    end = time.monotonic() + 0.4
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.01)
     st = control(ctl, 'status')
     assert not st['coils_enabled'] and st['applied_voltages'] == [0.0, 0.0, 0.0]
     n = len(node.diags)
