@@ -283,7 +283,16 @@ def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: 
              progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
     """All cells (frequency-major order); ``workers`` processes (None: all cores; 1: in
     this process); ``progress(done, total)`` after each cell."""
-    cells = [(f, lag) for f in frequencies for lag in phase_lags_pi]
+    return run_cells([(f, lag) for f in frequencies for lag in phase_lags_pi], cfg, workers,
+                     progress)
+
+
+def run_cells(cells: Sequence[Tuple[float, float]], cfg: SweepConfig,
+              workers: Optional[int] = None,
+              progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
+    """The figures of the given (frequency Hz, phase lag pi) cells, in their order; workers
+    and progress as in :func:`run_grid`."""
+    cells = [(float(f), float(lag)) for f, lag in cells]
     tasks = [(i, f, lag, cfg) for i, (f, lag) in enumerate(cells)]
     results: List[Optional[Dict[str, float]]] = [None] * len(cells)
     workers = workers or mp.cpu_count() or 1
