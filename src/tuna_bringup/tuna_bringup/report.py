@@ -13,8 +13,9 @@ figure's resolution. Measured with `./tuna report` on a synthetic 10-minute reco
 100 Hz (the graph's topics, 605 k messages, 19 MB; test_report.write_synthetic_run): 14.5 s
 wall, 14.6 s CPU, of which 12.6 s is reading and decoding the recording (summary.load_run,
 rclpy deserialization and MCAP reading, shared with the run summary) and 1.9 s the figures,
-the GIF (101 frames, 0.2 MB) and both files; peak memory 590 MB (load_run keeps every
-message). A 10 s recording: 1.6 s CPU. (One core of a shared two-core machine; wall time
+the GIF (101 frames, 0.2 MB) and both files; peak memory 330 MB, 175 MB of it after
+reading (load_run keeps the numbers of the messages, not the messages: 590 MB when it kept
+them), the rest the GIF. A 10 s recording: 1.6 s CPU. (One core of a shared two-core machine; wall time
 doubles when the other core is busy.)
 """
 

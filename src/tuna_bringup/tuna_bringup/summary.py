@@ -21,11 +21,6 @@ from .bagfile import RecordingInfo, RecordingReader
 from .msgdefs import message_class
 
 
-def _decode(msgs, type_name: str) -> List[Any]:
-    cls = message_class(type_name)
-    return [deserialize_message(m.data, cls) for m in msgs]
-
-
 def _t(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -55,54 +50,89 @@ class RunData:
 
 
 def load_run(path: str, namespace: str = '/tuna') -> RunData:
-    """Read and decode the graph's topics of a recording once."""
+    """Read the recording once and keep the numbers of the graph's topics (not the messages:
+    a long run's recording would not fit in memory as messages)."""
     ns = namespace.rstrip('/')
     reader = RecordingReader(path)
-    by_topic: Dict[str, list] = {}
-    for m in reader.messages():
-        by_topic.setdefault(m.topic, []).append(m)
     d = RunData(reader.info)
-    last = _decode(by_topic.get('/clock', [])[-1:], 'rosgraph_msgs/msg/Clock')
-    d.sim_end_s = _t(last[0].clock) if last else 0.0
-    odom = _decode(by_topic.get(f'{ns}/odom', []), 'nav_msgs/msg/Odometry')
+    classes: Dict[str, Any] = {}
+
+    def decode(m) -> Any:
+        cls = classes.get(m.type)
+        if cls is None:
+            cls = classes[m.type] = message_class(m.type)
+        return deserialize_message(m.data, cls)
+
+    odom: List[tuple] = []
+    js_t: List[float] = []
+    js_pos: List[list] = []
+    fin: List[tuple] = []
+    refs: Dict[int, List[tuple]] = {}
+    coils: Dict[int, List[tuple]] = {}
+    last_clock = None
+    joint_topics = {}
+    for i in range(1, 33):
+        for kind in ('reference', 'coil_command', 'swing_estimate'):
+            joint_topics[f'{ns}/joint{i}/{kind}'] = (i, kind)
+    for m in reader.messages():
+        topic = m.topic
+        if topic == '/clock':
+            last_clock = m
+        elif topic == f'{ns}/odom':
+            o = decode(m)
+            q = o.pose.pose.orientation
+            odom.append((_t(o.header.stamp), o.pose.pose.position.x, o.pose.pose.position.y,
+                         o.twist.twist.linear.x, 2.0 * math.atan2(q.z, q.w)))
+        elif topic == f'{ns}/joint_states':
+            j = decode(m)
+            if not d.joint_names:
+                d.joint_names = list(j.name)
+            js_t.append(_t(j.header.stamp))
+            js_pos.append(list(j.position))
+        elif topic == f'{ns}/fin_state':
+            f = decode(m)
+            fin.append((_t(f.header.stamp), f.position[0]))
+        elif topic in joint_topics:
+            i, kind = joint_topics[topic]
+            x = decode(m)
+            if kind == 'reference':
+                refs.setdefault(i, []).append((_t(x.header.stamp), x.angle))
+            elif kind == 'coil_command':
+                coils.setdefault(i, []).append((_t(x.header.stamp), x.voltage))
+            else:
+                d.estimates.setdefault(i, []).append(x)
+        elif topic == f'{ns}/active_gait':
+            a = decode(m)
+            d.active.append({
+                't': _t(a.header.stamp), 'frequency': float(a.frequency),
+                'phase_lag': float(a.phase_lag),
+                'amplitudes': [float(v) for v in a.amplitude],
+                'offsets': [float(v) for v in a.offset], 'drive_mode': int(a.drive_mode),
+                'heading_mode': a.heading_mode, 'heading_target': float(a.heading_target),
+                'source': a.source, 'schedule_entry': int(a.schedule_entry)})
+        elif topic == '/diagnostics':
+            for st in decode(m).status:
+                if st.name == f'{ns}/sim':
+                    d.sim_status = {kv.key: kv.value for kv in st.values}
+    if last_clock is not None:
+        d.sim_end_s = _t(decode(last_clock).clock)
     if odom:
-        d.odom_t = np.array([_t(o.header.stamp) for o in odom])
-        d.odom_xy = np.array([(o.pose.pose.position.x, o.pose.pose.position.y) for o in odom])
-        d.odom_vx = np.array([o.twist.twist.linear.x for o in odom])
-        d.odom_yaw = np.unwrap([2.0 * math.atan2(o.pose.pose.orientation.z,
-                                                 o.pose.pose.orientation.w) for o in odom])
-    js = _decode(by_topic.get(f'{ns}/joint_states', []), 'sensor_msgs/msg/JointState')
-    if js:
-        d.joint_names = list(js[0].name)
-        d.joint_t = np.array([_t(m.header.stamp) for m in js])
-        d.joint_pos = np.array([list(m.position) for m in js])
-    fin = _decode(by_topic.get(f'{ns}/fin_state', []), 'sensor_msgs/msg/JointState')
+        o = np.array(odom)
+        d.odom_t, d.odom_xy, d.odom_vx = o[:, 0], o[:, 1:3], o[:, 3]
+        d.odom_yaw = np.unwrap(o[:, 4])
+    if js_t:
+        d.joint_t = np.array(js_t)
+        d.joint_pos = np.array(js_pos)
     if fin:
-        d.fin_t = np.array([_t(m.header.stamp) for m in fin])
-        d.fin_angle = np.array([m.position[0] for m in fin])
+        f = np.array(fin)
+        d.fin_t, d.fin_angle = f[:, 0], f[:, 1]
     for i in range(1, len(d.joint_names) + 1):
-        refs = _decode(by_topic.get(f'{ns}/joint{i}/reference', []),
-                       'tuna_msgs/msg/JointReference')
-        d.ref_t[i] = np.array([_t(r.header.stamp) for r in refs])
-        d.ref_angle[i] = np.array([r.angle for r in refs])
-        coils = _decode(by_topic.get(f'{ns}/joint{i}/coil_command', []),
-                        'tuna_msgs/msg/CoilCommand')
-        d.coil_t[i] = np.array([_t(c.header.stamp) for c in coils])
-        d.coil_v[i] = np.array([c.voltage for c in coils])
-        d.estimates[i] = _decode(by_topic.get(f'{ns}/joint{i}/swing_estimate', []),
-                                 'tuna_msgs/msg/SwingEstimate')
-    for m in _decode(by_topic.get(f'{ns}/active_gait', []), 'tuna_msgs/msg/ActiveGait'):
-        d.active.append({
-            't': _t(m.header.stamp), 'frequency': float(m.frequency),
-            'phase_lag': float(m.phase_lag), 'amplitudes': [float(a) for a in m.amplitude],
-            'offsets': [float(o) for o in m.offset], 'drive_mode': int(m.drive_mode),
-            'heading_mode': m.heading_mode, 'heading_target': float(m.heading_target),
-            'source': m.source, 'schedule_entry': int(m.schedule_entry)})
+        r = np.array(refs.get(i, [])).reshape(-1, 2)
+        d.ref_t[i], d.ref_angle[i] = r[:, 0], r[:, 1]
+        c = np.array(coils.get(i, [])).reshape(-1, 2)
+        d.coil_t[i], d.coil_v[i] = c[:, 0], c[:, 1]
+        d.estimates.setdefault(i, [])
     d.active.sort(key=lambda a: a['t'])
-    for arr in _decode(by_topic.get('/diagnostics', []), 'diagnostic_msgs/msg/DiagnosticArray'):
-        for st in arr.status:
-            if st.name == f'{ns}/sim':
-                d.sim_status = {kv.key: kv.value for kv in st.values}
     return d
 
 
