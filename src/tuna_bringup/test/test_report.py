@@ -11,6 +11,7 @@ from typing import Optional
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 import numpy as np
+import pytest
 from PIL import Image
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -244,3 +245,49 @@ def test_summary_speed_in_body_lengths_uses_the_models_length(tmp_path):
     assert s['body_length_m'] == length and abs(length - 0.442) < 1e-12  # Table I
     text = format_summary(s)
     assert f'({s["mean_speed_mps"] / length:.3f} body lengths/s)' in text
+
+
+def _two_gaits():
+    """10 s of three joints: 3 Hz / 0.26 rad up to 5 s, then 2 Hz / 0.2 rad (set at run
+    time), with the change recorded on active_gait."""
+    from tuna_bringup.bagfile import RecordingInfo
+    from tuna_bringup.summary import RunData
+    d = RunData(RecordingInfo('x.mcap', 0, True))
+    t = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    first = t < 5.0
+    f = np.where(first, 3.0, 2.0)
+    amp = np.where(first, 0.26, 0.2)
+    phase = np.where(first, 2 * np.pi * 3.0 * t, 2 * np.pi * (3.0 * 5.0 + 2.0 * (t - 5.0)))
+    d.joint_names = ['joint1', 'joint2', 'joint3']
+    d.joint_t = t
+    d.joint_pos = np.column_stack([amp * np.sin(phase - k * 0.3 * np.pi) for k in range(3)])
+    d.odom_t, d.odom_xy = t, np.column_stack([0.1 * f * t, 0 * t])
+    d.odom_yaw = 0 * t
+    gait = {'phase_lag': 0.3 * np.pi, 'offsets': [0.0] * 3, 'drive_mode': 0,
+            'heading_mode': 'off', 'heading_target': 0.0, 'schedule_entry': 0}
+    d.active = [dict(gait, t=0.0, frequency=3.0, amplitudes=[0.26] * 3, source='parameters'),
+                dict(gait, t=5.0, frequency=2.0, amplitudes=[0.2] * 3, source='set')]
+    return d
+
+
+def test_segments_give_commanded_against_achieved_in_summary_and_report():
+    from tuna_bringup.report import _segment_table
+    from tuna_bringup.summary import format_summary, segment_summaries
+    segs = segment_summaries(_two_gaits())
+    assert [(g['start_s'], g['end_s'], g['source']) for g in segs] == [
+        (0.0, 5.0, 'parameters'), (5.0, 10.0, 'set')]
+    assert segs[0]['frequency_hz'] == pytest.approx(3.0, abs=1e-3)
+    assert segs[1]['frequency_hz'] == pytest.approx(2.0, abs=1e-3)
+    for g, a in zip(segs, (0.26, 0.2)):
+        assert all(j['amplitude'] == pytest.approx(a, abs=1e-6) and j['amplitude_cmd'] == a
+                   for j in g['joints'])
+        assert g['joints'][2]['phase_lag_pi'] == pytest.approx(0.3, abs=1e-6)
+        assert g['heading_cmd_rad'] is None
+    s = {'recording': 'x.mcap', 'closed': True, 'duration_s': 10.0, 'time_source': 'simulated',
+         'counts': {}, 'rates_hz': {}, 'joints': segs[-1]['joints'], 'segments': segs}
+    text = format_summary(s)
+    assert '  2  5.00 - 10.00 s  (set at run time)' in text
+    assert 'frequency 2.000 / 2.000 Hz' in text
+    table = _segment_table(s)
+    assert table.count('<tr>') == 3 and '0.2000 / 0.2000' in table
+    assert _segment_table(dict(s, segments=segs[:1])) == ''

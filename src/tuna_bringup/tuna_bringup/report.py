@@ -15,8 +15,8 @@ wall, 14.6 s CPU, of which 12.6 s is reading and decoding the recording (summary
 rclpy deserialization and MCAP reading, shared with the run summary) and 1.9 s the figures,
 the GIF (101 frames, 0.2 MB) and both files; peak memory 330 MB, 175 MB of it after
 reading (load_run keeps the numbers of the messages, not the messages: 590 MB when it kept
-them), the rest the GIF. A 10 s recording: 1.6 s CPU. (One core of a shared two-core machine; wall time
-doubles when the other core is busy.)
+them), the rest the GIF. A 10 s recording: 1.6 s CPU. (One core of a shared two-core
+machine; wall time doubles when the other core is busy.)
 """
 
 import base64
@@ -338,6 +338,43 @@ def _joint_table(summary: Dict[str, Any]) -> str:
     return '\n'.join(rows)
 
 
+def _segment_table(summary: Dict[str, Any]) -> str:
+    """Commanded against achieved per segment of a run whose gait changed (summary.py)."""
+    segs = summary.get('segments') or []
+    if len(segs) < 2:
+        return ''
+    rows = ['<h2>Segments</h2>', '<p>Between the gait changes the cpg recorded '
+            '(<code>active_gait</code>); achieved over the second half of each segment / '
+            'commanded.</p>',
+            '<table id="segments"><tr><th>segment</th><th>from - to (s)</th><th>change</th>'
+            '<th>frequency (Hz)</th><th>amplitudes (rad)</th><th>offsets (rad)</th>'
+            '<th>phase lags (pi rad)</th><th>speed (m/s)</th><th>heading (rad)</th></tr>']
+
+    def pair(a: float, c: float, fmt: str) -> str:
+        return f'{a:{fmt}} / {c:{fmt}}'
+
+    for g in segs:
+        js = g['joints']
+        heading = (pair(g['heading_rad'], g['heading_cmd_rad'], '+.3f')
+                   if g.get('heading_cmd_rad') is not None and 'heading_rad' in g else
+                   (f'{g["heading_rad"]:+.3f} (not held)' if 'heading_rad' in g else '-'))
+        lags = [pair(j['phase_lag_pi'], j['phase_lag_cmd_pi'], '.3f') for j in js
+                if 'phase_lag_pi' in j]
+        change = ('initial' if g['source'] == 'parameters' else
+                  f'schedule {g["schedule_entry"]}' if g['source'] == 'schedule' else
+                  html.escape(g['source']))
+        rows.append(
+            f'<tr><td>{g["segment"]}</td><td>{g["start_s"]:.2f} - {g["end_s"]:.2f}</td>'
+            f'<td>{change}</td>'
+            f'<td>{pair(g["frequency_hz"], g["frequency_cmd_hz"], ".3f")}</td>'
+            f'<td>{"<br>".join(pair(j["amplitude"], j["amplitude_cmd"], ".4f") for j in js)}'
+            f'</td><td>{"<br>".join(pair(j["offset"], j["offset_cmd"], "+.4f") for j in js)}'
+            f'</td><td>{"<br>".join(lags)}'
+            f'</td><td>{g.get("mean_speed_mps", float("nan")):.4f}</td><td>{heading}</td></tr>')
+    rows.append('</table>')
+    return '\n'.join(rows)
+
+
 def _html(title: str, text: str, summary: Dict[str, Any], plots: Dict[str, str],
           out_dir: str) -> str:
     esc = html.escape
@@ -356,7 +393,7 @@ def _html(title: str, text: str, summary: Dict[str, Any], plots: Dict[str, str],
         f'<p><b>Mean speed over the second half:</b> {speed}; '
         f'<b>duration</b> {summary["duration_s"]:.2f} s ({esc(summary["time_source"])} '
         'time).</p>',
-        _joint_table(summary)]
+        _joint_table(summary), _segment_table(summary)]
     for key in TITLES:
         if key in plots:
             parts += [f'<h2>{esc(TITLES[key])}</h2>', '<figure>',

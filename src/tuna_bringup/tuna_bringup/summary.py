@@ -216,7 +216,13 @@ def segment_summaries(d: RunData) -> List[Dict[str, Any]]:
     for k, (start, end, i) in enumerate(bounds, 1):
         a = d.active[i]
         mid = 0.5 * (start + end)
-        mask = (d.joint_t >= mid) & (d.joint_t <= end)
+        last = k == len(bounds)
+
+        def within(t: np.ndarray) -> np.ndarray:
+            # [mid, end): the sample at a change belongs to the next segment.
+            return (t >= mid) & ((t < end) | last)
+
+        mask = within(d.joint_t)
         seg: Dict[str, Any] = {
             'segment': k, 'start_s': start, 'end_s': end, 'source': a['source'],
             'schedule_entry': a['schedule_entry'],
@@ -232,7 +238,7 @@ def segment_summaries(d: RunData) -> List[Dict[str, Any]]:
                                   a['offsets']),
         }
         if d.odom_t.size:
-            om = (d.odom_t >= mid) & (d.odom_t <= end)
+            om = within(d.odom_t)
             seg['mean_speed_mps'] = (mean_speed(d.odom_t[om], d.odom_xy[om, 0],
                                                 d.odom_xy[om, 1]) if om.sum() >= 2
                                      else float('nan'))
