@@ -38,7 +38,8 @@ def live_graph(tmp_path_factory):
 
 
 def cli(domain, *args, check=True):
-    return tuna(*args, '--domain-id', domain, check=check, timeout=60)
+    # A loaded machine (CI) took over 2 s to discover a node's parameter services.
+    return tuna(*args, '--domain-id', domain, '--timeout', 20, check=check, timeout=90)
 
 
 def test_node_and_topic_lists_show_the_graph(live_graph):

@@ -22,7 +22,7 @@ from typing import Any, List, Optional, Sequence
 
 import yaml
 
-DEFAULT_TIMEOUT_S = 2.0
+DEFAULT_TIMEOUT_S = 5.0
 HZ_PRINT_PERIOD_S = 1.0
 SPIN_TIME_S = 4.0        # discovery of a whole graph (Session.settle)
 HZ_WINDOW = 10000        # as ros2 topic hz: the last this many intervals
