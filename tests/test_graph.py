@@ -200,21 +200,25 @@ def read_all_tolerant(path):
     return list(RecordingReader(str(path)).messages())
 
 
-def test_ctrl_c_stops_cleanly_and_keeps_the_recording(runs_dir):
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['ctrlc', 'sigterm'])
+def test_ctrl_c_and_sigterm_stop_cleanly_and_keep_the_recording(runs_dir, signum):
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
-    run_dir = os.path.join(runs_dir, 'ctrlc')
+    name = signal.Signals(signum).name.lower()
+    run_dir = os.path.join(runs_dir, name)
     proc = subprocess.Popen(
         [os.path.join(ROOT, 'tuna'), 'run', '--duration', '60', '--timing', 'realtime',
-         '--name', 'ctrlc', '--runs-dir', str(runs_dir), '--no-status'],
+         '--name', name, '--runs-dir', str(runs_dir), '--no-status'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.time() + 90
-    while time.time() < deadline and not os.path.exists(os.path.join(run_dir, 'ctrlc.mcap')):
+    while time.time() < deadline and not os.path.exists(os.path.join(run_dir, f'{name}.mcap')):
         time.sleep(0.2)
     time.sleep(4.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert 'interrupted' in err and 'tuna run summary' in out
+    # The shell's convention: 128 + the signal (130 after Ctrl-C, 143 after SIGTERM).
+    assert proc.returncode == 128 + signum, err
+    assert f'interrupted ({signal.Signals(signum).name})' in err and 'tuna run summary' in out
+    assert 'Traceback' not in err, err
     info = tuna('info', run_dir).stdout
     assert 'Closed:           yes' in info
     left = subprocess.run(['pgrep', '-f', f'params-file {run_dir}'], capture_output=True)

@@ -16,6 +16,7 @@ file is closed), then the summary is written.
 from dataclasses import dataclass
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -30,8 +31,14 @@ from tuna_common import names
 from . import config as config_mod
 
 WAIT_GRAPH_S = 60.0     # wall time allowed for the graph to come up
+RECORDER_WRITE_FAILED = 3   # the recorder's exit code when its file cannot be written
+#                             (recorder_node.EXIT_WRITE_FAILED; that module needs rclpy)
 STOP_GRACE_S = 10.0     # wall time a node gets to exit after SIGINT
 COILS_OFF_S = 2.0       # wall time allowed for the coils-off answers and commands
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM during the run (Run.check_interrupt)."""
 
 
 class RunFailed(Exception):
@@ -198,6 +205,8 @@ class Run:
         self.msg_rate = 0
         self.interrupted = False
         self.stop_requested = False   # launcher/stop was called
+        self.signal: Optional[int] = None   # SIGINT or SIGTERM received
+        self.recorder_error = ''      # the recorder's last ERROR status (e.g. a full disk)
         self.started = False          # the graph was started (the simulator or the link)
         self.ended = ''               # '', duration, stop, interrupted
         self.node = None
@@ -225,11 +234,20 @@ class Run:
             log.close()
 
     def check_processes(self) -> None:
+        self.check_interrupt()
         for name, p in self.procs.items():
             code = p.poll()
-            if code is not None:
-                raise RunFailed(f'node {name} exited with code {code} during the run; '
-                                f'log: {self.log_files[name]}\n{self._tail(name)}')
+            if code is None:
+                continue
+            if name == 'recorder' and code == RECORDER_WRITE_FAILED:
+                # Its log may be on the same full disk: its last status says why.
+                if self.node is not None:
+                    self.rclpy.spin_once(self.node, timeout_sec=0.2)
+                why = self.recorder_error or 'no reason received'
+                raise RunFailed(f'the recorder could not write the recording: {why} '
+                                f'({disk_free(self.run_dir)})')
+            raise RunFailed(f'node {name} exited with code {code} during the run; '
+                            f'log: {self.log_files[name]}\n{self._tail(name)}')
 
     def _tail(self, name: str, lines: int = 15) -> str:
         try:
@@ -271,17 +289,21 @@ class Run:
         import rclpy
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
-        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
         from std_srvs.srv import Trigger
         from tuna_common import names, qos
         from tuna_msgs.msg import GaitCommand
 
-        # No rclpy signal handler: Ctrl-C raises KeyboardInterrupt and leaves the context
-        # usable, so the coils are switched off through it before the graph stops.
+        # No rclpy signal handler, so the context stays usable to switch the coils off before
+        # the graph stops; and no KeyboardInterrupt either: raised inside an rclpy call it
+        # comes out as a RuntimeError (a CI run: 'Unable to convert call argument'). Ctrl-C
+        # and SIGTERM only set a flag, which the waits below check.
         rclpy.init(args=['--ros-args', '-r', f'__ns:={self.ns}'],
                    signal_handler_options=SignalHandlerOptions.NO)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
         self.rclpy = rclpy
         self.node = node = Node('launcher')
         node.create_service(Trigger, 'launcher/stop', self._on_stop)
@@ -304,6 +326,8 @@ class Run:
             def on_diag(m):
                 for st in m.status:
                     if st.name == 'recorder':
+                        if st.level == DiagnosticStatus.ERROR:
+                            self.recorder_error = st.message
                         for kv in st.values:
                             if kv.key == 'messages_per_second':
                                 self.msg_rate = int(kv.value)
@@ -346,10 +370,20 @@ class Run:
             t_end = time.monotonic() + 0.3
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
-        except KeyboardInterrupt:
+        except Interrupted:
             self.interrupted = True
             self.ended = 'interrupted'
-            print('\ninterrupted: stopping the graph', file=sys.stderr)
+            name = signal.Signals(self.signal).name
+            print(f'\ninterrupted ({name}): stopping the graph', file=sys.stderr)
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.signal is None:
+            self.signal = signum
+
+    def check_interrupt(self) -> None:
+        """Raise Interrupted once Ctrl-C or SIGTERM has come (checked where the run waits)."""
+        if self.signal is not None and not self.ended:
+            raise Interrupted()
 
     def _on_stop(self, request, response):
         """launcher/stop (tuna stop): end the run as Ctrl-C does."""
@@ -525,6 +559,14 @@ class Run:
             sys.stderr.write('\n')
 
 
+def disk_free(path: str) -> str:
+    """'N bytes free on the disk of PATH', or why that is not known."""
+    try:
+        return f'{shutil.disk_usage(path).free} bytes free on the disk of {path}'
+    except OSError as exc:
+        return f'free space of {path} unknown: {exc.strerror}'
+
+
 def run_env(cfg: Dict) -> Dict[str, str]:
     env = dict(os.environ)
     if cfg.get('domain_id') is not None:
@@ -562,7 +604,7 @@ def launch(cfg: Dict, status: bool = True) -> int:
     finally:
         # From here on the graph stops in order whatever happens: a further Ctrl-C is
         # ignored (it would leave the recording open and the coils on).
-        previous = signal.signal(signal.SIGINT, _still_stopping)
+        previous = {s: signal.signal(s, _still_stopping) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             try:
                 run.coils_off()
@@ -570,7 +612,8 @@ def launch(cfg: Dict, status: bool = True) -> int:
                 print(f'warning: coils off failed: {exc}', file=sys.stderr)
             codes = run.stop_processes()
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
     wall = time.monotonic() - wall0
     if code == 0 and codes.get('recorder') not in (0, None):
         print(f'error: the recorder exited with code {codes["recorder"]}; log: '
@@ -584,15 +627,23 @@ def launch(cfg: Dict, status: bool = True) -> int:
             s['ended'] = run.ended or 'failed'
             text = format_summary(s, run_dir) + f'\nwall time {wall:.1f} s'
             print(text)
-            with open(os.path.join(run_dir, 'summary.txt'), 'w', encoding='utf-8') as f:
-                f.write(text + '\n')
-            with open(os.path.join(run_dir, 'summary.yaml'), 'w', encoding='utf-8') as f:
-                yaml.safe_dump(s, f, sort_keys=False)
         except Exception as exc:  # noqa: B902 - a summary failure must not hide the run
             print(f'error: could not summarise {run.mcap}: {exc}', file=sys.stderr)
             code = code or 1
+        else:
+            try:
+                with open(os.path.join(run_dir, 'summary.txt'), 'w', encoding='utf-8') as f:
+                    f.write(text + '\n')
+                with open(os.path.join(run_dir, 'summary.yaml'), 'w', encoding='utf-8') as f:
+                    yaml.safe_dump(s, f, sort_keys=False)
+            except OSError as exc:
+                print(f'error: could not save the summary in {run_dir}: {exc.strerror}',
+                      file=sys.stderr)
+                code = code or 1
     run.close()
-    return 130 if run.interrupted and code == 0 else code
+    if run.interrupted and code == 0:
+        return 128 + run.signal   # 130 after Ctrl-C, 143 after SIGTERM, as a shell reports
+    return code
 
 
 def _still_stopping(signum, frame) -> None:
