@@ -201,3 +201,78 @@ def test_an_invalid_schedule_is_refused_before_anything_starts(runs_dir, tmp_pat
     assert 'schedule entry 2 (at 3 s): times must increase' in p.stderr
     assert 'schedule entry 2 (at 3 s): the cpg would refuse the gait: joint 1' in p.stderr
     assert not os.path.exists(os.path.join(runs_dir, 'badsched'))
+
+
+class Pane:
+    """A real terminal: tmux on a server of its own, keys sent, the screen read back."""
+
+    def __init__(self, command, name):
+        self.server = f'tuna-test-{os.getpid()}-{name}'
+        subprocess.run(['tmux', '-L', self.server, 'new-session', '-d', '-s', name,
+                        '-x', '200', '-y', '30', command], check=True)
+        self.name = name
+
+    def keys(self, *keys):
+        subprocess.run(['tmux', '-L', self.server, 'send-keys', '-t', self.name, *keys],
+                       check=True)
+
+    def text(self):
+        return subprocess.run(['tmux', '-L', self.server, 'capture-pane', '-p', '-t',
+                               self.name], capture_output=True, text=True).stdout
+
+    def wait_for(self, needle, timeout=60):
+        end = time.time() + timeout
+        while time.time() < end:
+            screen = self.text()
+            if needle in screen:
+                return screen
+            time.sleep(0.2)
+        raise AssertionError(f'{needle!r} not on the screen:\n{self.text()}')
+
+    def close(self):
+        subprocess.run(['tmux', '-L', self.server, 'kill-server'], capture_output=True)
+
+
+def test_teleop_in_a_real_terminal(runs_dir):
+    domain = next_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    run_dir = os.path.join(runs_dir, 'teleop')
+    proc = subprocess.Popen(
+        [os.path.join(ROOT, 'tuna'), 'run', '--duration', '0', '--name', 'teleop',
+         '--runs-dir', str(runs_dir), '--no-status'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    pane = Pane(f'{os.path.join(ROOT, "tuna")} teleop --domain-id {domain} --timeout 60; '
+                'echo TELEOP-EXIT=$?; sleep 600', 'teleop')
+    try:
+        screen = pane.wait_for('commanded  3.00 Hz', timeout=120)
+        assert 'up/down frequency' in screen
+        pane.wait_for('achieved   swing 0.2')   # the joints' swing, live
+        pane.keys('Up')
+        screen = pane.wait_for('frequency 3.25 Hz: accepted')
+        pane.wait_for('commanded  3.25 Hz')
+        pane.keys('Left')
+        pane.wait_for('rad held')
+        # Amplitudes x 1.1 per key: the ninth would pass the 0.6 rad joint stop.
+        pane.keys(*['+'] * 9)
+        screen = pane.wait_for('refused by the cpg')
+        assert 'amplitudes 0.613 0.613 0.283: refused by the cpg' in screen, screen
+        pane.wait_for('amplitudes 0.557 0.557 0.257 rad')
+        assert 'speed +0.' in pane.text()
+        pane.keys('S')
+        screen = pane.wait_for('TELEOP-EXIT=0', timeout=180)
+        assert 'the run has stopped' in screen
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+    finally:
+        pane.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    active = _decoded(os.path.join(run_dir, 'teleop.mcap'), '/tuna/active_gait', ActiveGait)
+    assert [a.source for a in active][:2] == ['parameters', 'set']
+    assert active[1].frequency == 3.25
+    assert any(a.heading_mode == 'heading' for a in active)
+    assert list(active[-1].amplitude) == pytest.approx([0.26 * 1.1 ** 8, 0.26 * 1.1 ** 8,
+                                                        0.12 * 1.1 ** 8], abs=1e-5)
+    assert 'Closed:           yes' in tuna('info', run_dir).stdout
+    assert not _nodes_left(run_dir)

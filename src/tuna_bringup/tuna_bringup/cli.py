@@ -1,5 +1,5 @@
 """The `tuna` command: run, info, replay, report, sweep, topic, node, param, stop, gait,
-heading, emulator (``./tuna --help``)."""
+heading, teleop, emulator (``./tuna --help``)."""
 
 import argparse
 import math
@@ -285,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_introspection(sub)   # topic, node, param
     from .live import add_parsers as add_live
     add_live(sub)            # stop, gait, heading
+    from .teleop import add_parser as add_teleop
+    add_teleop(sub)
 
     # The board emulator keeps its own options (tuna_sim.emulator); main() hands them over.
     sub.add_parser('emulator', add_help=False,
