@@ -207,12 +207,14 @@ def _joint_rows(d: RunData, mask: np.ndarray, f: float, lag_cmd: float,
 
 def segment_summaries(d: RunData) -> List[Dict[str, Any]]:
     """Commanded against achieved per segment of the run (between the gait changes recorded
-    on active_gait), achieved over the second half of each segment."""
+    on active_gait), achieved over the second half of each segment; start_s and end_s count
+    from the first joint sample (simulated time from 0 with the simulator; with the board,
+    from the first telemetry, not the epoch)."""
     if not d.active or not d.joint_t.size:
         return []
     out = []
-    bounds = segment_bounds([a['t'] for a in d.active], float(d.joint_t[0]),
-                            float(d.joint_t[-1]))
+    t0 = float(d.joint_t[0])   # times in the summary count from the first joint sample
+    bounds = segment_bounds([a['t'] for a in d.active], t0, float(d.joint_t[-1]))
     for k, (start, end, i) in enumerate(bounds, 1):
         a = d.active[i]
         mid = 0.5 * (start + end)
@@ -224,7 +226,7 @@ def segment_summaries(d: RunData) -> List[Dict[str, Any]]:
 
         mask = within(d.joint_t)
         seg: Dict[str, Any] = {
-            'segment': k, 'start_s': start, 'end_s': end, 'source': a['source'],
+            'segment': k, 'start_s': start - t0, 'end_s': end - t0, 'source': a['source'],
             'schedule_entry': a['schedule_entry'],
             'frequency_cmd_hz': a['frequency'],
             'frequency_hz': (estimate_frequency(d.joint_t[mask], d.joint_pos[mask, 0],
