@@ -52,6 +52,8 @@ def test_crc32c_matches_the_catalogue_and_rfc_3720_vectors():
     p.Config(500, 50, 12.0, 6.0, False),
     p.ErrorReport(p.ERR_BAD_CRC, 17, 3),
     p.Hello(0xDEADBEEF, p.ROLE_BOARD),
+    p.StepCommand(2 ** 32 - 10_000, p.CoilCommand((-2.5, 0.001, 32.767), (False, True, True))),
+    p.Config(100, 100, 13.5, 12.0, True, lockstep=True),
 ])
 def test_every_message_round_trips(msg):
     frame = p.encode(msg, seq=65535)
@@ -64,6 +66,23 @@ def test_config_ack_uses_the_config_layout():
     c = p.Config(1000, 100, 13.5, 12.0, True)
     f = p.FrameParser().feed(p.encode(c, 0, msg_id=p.MSG_CONFIG_ACK))[0]
     assert f.msg_id == p.MSG_CONFIG_ACK and f.message() == c
+
+
+def test_config_flags_keep_the_ground_truth_byte_of_earlier_v2_peers():
+    # Bit 0 is the ground-truth byte as it was (0 or 1); bit 1 asks for (acknowledges)
+    # lockstep, so an earlier v2 board acknowledges a lockstep request as real time.
+    flags = [p.encode_payload(p.Config(ground_truth=gt, lockstep=ls))[1][-1]
+             for ls in (False, True) for gt in (False, True)]
+    assert flags == [0, 1, 2, 3]
+    _, payload = p.encode_payload(p.Config(lockstep=True))
+    assert p.decode_payload(p.MSG_CONFIG_ACK, payload[:-1] + b'\x01').lockstep is False
+
+
+def test_a_step_names_the_telemetry_it_answers_after_the_coil_command_layout():
+    cmd = p.CoilCommand((1.5, -13.5, 0.0), (True, False, True), 1)
+    _, step = p.encode_payload(p.StepCommand(0x01020304, cmd))
+    _, coil = p.encode_payload(cmd)
+    assert step == bytes([4, 3, 2, 1]) + coil and len(step) == p.PAYLOAD_LEN[p.MSG_STEP]
 
 
 def test_frame_layout_is_the_documented_one():

@@ -51,6 +51,9 @@ messages = st.one_of(
               st.integers(0, 65535), st.integers(0, 65535), st.integers(0, 65535)),
     st.builds(p.CoilCommand, st.tuples(*[st.floats(-32.0, 32.0)] * 3),
               st.tuples(*[st.booleans()] * 3), st.integers(0, 1)),
+    st.builds(p.StepCommand, st.integers(0, 2 ** 32 - 1),
+              st.builds(p.CoilCommand, st.tuples(*[st.floats(-32.0, 32.0)] * 3),
+                        st.tuples(*[st.booleans()] * 3), st.integers(0, 1))),
     # Few sessions, so a HELLO sometimes continues its session and sometimes starts a new one.
     st.builds(p.Hello, st.integers(0, 2), st.integers(0, 1)),
 )

@@ -17,6 +17,11 @@ after a rejected start, so a valid frame that follows (or is embedded in) noise 
 found. It enforces the sequence numbers (:class:`SequenceRules`): duplicates and stale frames
 are dropped and counted, gaps counted. A valid frame of protocol v1 is recognised and counted
 (``v1_frames``), never delivered, so a v2 host can refuse a v1 board by name.
+
+Lockstep (a board on simulated time, the emulator's ``--timing lockstep``): CONFIG's flags ask
+for it and CONFIG_ACK says whether it is in force (``Config.lockstep``); the host answers each
+telemetry with one STEP (:class:`StepCommand`: the coil command and the board time of the
+telemetry it answers), and the board advances one telemetry period per answer.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ MSG_CONFIG = 0x05         # host -> board
 MSG_CONFIG_ACK = 0x06     # board -> host: the configuration now in force
 MSG_ERROR = 0x07          # board -> host
 MSG_HELLO = 0x08          # both ways: version handshake, starts a session (v2)
+MSG_STEP = 0x09           # host -> board: a coil command answering one telemetry (lockstep)
 
 # Roles in HELLO
 ROLE_HOST = 0
@@ -53,6 +59,10 @@ STATUS_OVERCURRENT = 1 << 2     # a coil current exceeded max_current: that brid
 STATUS_VOLTAGE_LIMITED = 1 << 3  # a command beyond max_voltage was saturated
 STATUS_CONFIGURED = 1 << 4      # a CONFIG from the host is in force
 STATUS_RX_ERRORS = 1 << 5       # the board has dropped corrupt frames since the last telemetry
+
+# Flags of CONFIG / CONFIG_ACK (uint8, the payload's last byte)
+CONFIG_GROUND_TRUTH = 1 << 0    # send GROUND_TRUTH after each telemetry (emulator extension)
+CONFIG_LOCKSTEP = 1 << 1        # board time advances only on STEP answers (emulator extension)
 
 # Error codes
 ERR_BAD_CRC = 1
@@ -82,15 +92,16 @@ _TELEM = struct.Struct('<IHHHhhhhhhhhhHHH')  # t_us, 3 hall, 3 gyro, 3 accel, 3 
 #                                              status, last command seq
 _TRUTH = struct.Struct('<Iffffff')       # t_us, x, y, psi (m, m, rad), vx, vy, wz (body)
 _HEART = struct.Struct('<IB')            # sender time us, state
-_CONFIG = struct.Struct('<HHHHB')        # telemetry Hz, watchdog ms, max mV, max mA, truth
+_CONFIG = struct.Struct('<HHHHB')        # telemetry Hz, watchdog ms, max mV, max mA, flags
 _ERROR = struct.Struct('<BHH')           # code, related sequence, count
 _HELLO = struct.Struct('<BBI')           # protocol version, role, session id
+_STEP = struct.Struct('<IBBhhh')         # t_us of the telemetry answered, then _COIL
 _HEADER = struct.Struct('<BBBH')         # version, id, length, sequence number
 
 PAYLOAD_LEN: Dict[int, int] = {
     MSG_COIL_COMMAND: _COIL.size, MSG_TELEMETRY: _TELEM.size, MSG_GROUND_TRUTH: _TRUTH.size,
     MSG_HEARTBEAT: _HEART.size, MSG_CONFIG: _CONFIG.size, MSG_CONFIG_ACK: _CONFIG.size,
-    MSG_ERROR: _ERROR.size, MSG_HELLO: _HELLO.size,
+    MSG_ERROR: _ERROR.size, MSG_HELLO: _HELLO.size, MSG_STEP: _STEP.size,
 }
 
 
@@ -249,7 +260,9 @@ class Config:
     """Host -> board (CONFIG) and board -> host (CONFIG_ACK, the values in force).
 
     telemetry_hz: 10..1000; watchdog_ms: 10..1000; max_voltage: V (0..32.767);
-    max_current: A (0..32.767); ground_truth: ask for GROUND_TRUTH frames if the board has any.
+    max_current: A (0..32.767); ground_truth: ask for GROUND_TRUTH frames if the board has any;
+    lockstep: the host runs in lockstep (in CONFIG_ACK: the board does). Both are bits of the
+    flags byte (CONFIG_GROUND_TRUTH, CONFIG_LOCKSTEP).
     """
 
     telemetry_hz: int = 100
@@ -257,6 +270,7 @@ class Config:
     max_voltage: float = 13.5
     max_current: float = 12.0
     ground_truth: bool = True
+    lockstep: bool = False
 
     def problems(self) -> List[str]:
         p = []
@@ -293,7 +307,18 @@ class Hello:
     version: int = VERSION
 
 
-Message = Union[CoilCommand, Telemetry, GroundTruth, Heartbeat, Config, ErrorReport, Hello]
+@dataclass
+class StepCommand:
+    """Host -> board, lockstep only: ``command`` answers the telemetry of board time ``t_us``
+    (uint32 us, as that telemetry carried it); the board holds its previous command for its
+    command delay, then applies this one and advances one telemetry period."""
+
+    t_us: int
+    command: CoilCommand
+
+
+Message = Union[CoilCommand, Telemetry, GroundTruth, Heartbeat, Config, ErrorReport, Hello,
+                StepCommand]
 
 
 def _i16(x: float) -> int:
@@ -303,18 +328,9 @@ def _i16(x: float) -> int:
 def encode_payload(msg: Message, msg_id: Optional[int] = None) -> Tuple[int, bytes]:
     """(message id, payload bytes) of a message; ProtocolError if it cannot be sent."""
     if isinstance(msg, CoilCommand):
-        if len(msg.volts) != N_JOINTS or len(msg.enable) != N_JOINTS:
-            raise ProtocolError(f'a coil command needs {N_JOINTS} voltages and enables')
-        mv = []
-        for v in msg.volts:
-            if not math.isfinite(v) or abs(v) > MAX_VOLTAGE_WIRE:
-                raise ProtocolError(f'coil voltage {v} V is not finite or beyond '
-                                    f'{MAX_VOLTAGE_WIRE} V')
-            mv.append(_i16(v / VOLT_LSB))
-        mask = sum(1 << i for i, e in enumerate(msg.enable) if e)
-        if msg.drive_mode not in (0, 1):
-            raise ProtocolError(f'drive mode must be 0 or 1, got {msg.drive_mode}')
-        return MSG_COIL_COMMAND, _COIL.pack(mask, msg.drive_mode, *mv)
+        return MSG_COIL_COMMAND, _COIL.pack(*_coil_fields(msg))
+    if isinstance(msg, StepCommand):
+        return MSG_STEP, _STEP.pack(msg.t_us & 0xFFFFFFFF, *_coil_fields(msg.command))
     if isinstance(msg, Telemetry):
         return MSG_TELEMETRY, _TELEM.pack(msg.t_us & 0xFFFFFFFF, *msg.hall, *msg.gyro,
                                           *msg.accel, *msg.current_ma, msg.bus_mv, msg.status,
@@ -328,9 +344,11 @@ def encode_payload(msg: Message, msg_id: Optional[int] = None) -> Tuple[int, byt
         if p:
             raise ProtocolError('invalid configuration: ' + '; '.join(p))
         mid = MSG_CONFIG if msg_id is None else msg_id
+        flags = (CONFIG_GROUND_TRUTH if msg.ground_truth else 0) | (
+            CONFIG_LOCKSTEP if msg.lockstep else 0)
         return mid, _CONFIG.pack(msg.telemetry_hz, msg.watchdog_ms,
                                  int(round(msg.max_voltage * 1000)),
-                                 int(round(msg.max_current * 1000)), int(msg.ground_truth))
+                                 int(round(msg.max_current * 1000)), flags)
     if isinstance(msg, ErrorReport):
         return MSG_ERROR, _ERROR.pack(msg.code, msg.seq & 0xFFFF, min(msg.count, 0xFFFF))
     if isinstance(msg, Hello):
@@ -340,12 +358,35 @@ def encode_payload(msg: Message, msg_id: Optional[int] = None) -> Tuple[int, byt
     raise ProtocolError(f'cannot encode {type(msg).__name__}')
 
 
+def _coil_fields(msg: CoilCommand) -> Tuple[int, ...]:
+    """enable mask, drive mode and 3 x mV of a coil command; ProtocolError if unsendable."""
+    if len(msg.volts) != N_JOINTS or len(msg.enable) != N_JOINTS:
+        raise ProtocolError(f'a coil command needs {N_JOINTS} voltages and enables')
+    mv = []
+    for v in msg.volts:
+        if not math.isfinite(v) or abs(v) > MAX_VOLTAGE_WIRE:
+            raise ProtocolError(f'coil voltage {v} V is not finite or beyond '
+                                f'{MAX_VOLTAGE_WIRE} V')
+        mv.append(_i16(v / VOLT_LSB))
+    mask = sum(1 << i for i, e in enumerate(msg.enable) if e)
+    if msg.drive_mode not in (0, 1):
+        raise ProtocolError(f'drive mode must be 0 or 1, got {msg.drive_mode}')
+    return (mask, msg.drive_mode, *mv)
+
+
+def _coil(mask: int, mode: int, mv) -> CoilCommand:
+    return CoilCommand(tuple(m * VOLT_LSB for m in mv),
+                       tuple(bool(mask >> i & 1) for i in range(N_JOINTS)), mode)
+
+
 def decode_payload(msg_id: int, payload: bytes) -> Message:
     """The message of a frame whose length was checked; ProtocolError for an unknown id."""
     if msg_id == MSG_COIL_COMMAND:
         mask, mode, *mv = _COIL.unpack(payload)
-        return CoilCommand(tuple(m * VOLT_LSB for m in mv),
-                           tuple(bool(mask >> i & 1) for i in range(N_JOINTS)), mode)
+        return _coil(mask, mode, mv)
+    if msg_id == MSG_STEP:
+        t_us, mask, mode, *mv = _STEP.unpack(payload)
+        return StepCommand(t_us, _coil(mask, mode, mv))
     if msg_id == MSG_TELEMETRY:
         v = _TELEM.unpack(payload)
         return Telemetry(v[0], tuple(v[1:4]), tuple(v[4:7]), tuple(v[7:10]),
@@ -356,8 +397,9 @@ def decode_payload(msg_id: int, payload: bytes) -> Message:
     if msg_id == MSG_HEARTBEAT:
         return Heartbeat(*_HEART.unpack(payload))
     if msg_id in (MSG_CONFIG, MSG_CONFIG_ACK):
-        hz, wd, mv, ma, gt = _CONFIG.unpack(payload)
-        return Config(hz, wd, mv / 1000.0, ma / 1000.0, bool(gt))
+        hz, wd, mv, ma, flags = _CONFIG.unpack(payload)
+        return Config(hz, wd, mv / 1000.0, ma / 1000.0, bool(flags & CONFIG_GROUND_TRUTH),
+                      bool(flags & CONFIG_LOCKSTEP))
     if msg_id == MSG_ERROR:
         return ErrorReport(*_ERROR.unpack(payload))
     if msg_id == MSG_HELLO:
@@ -615,11 +657,15 @@ class ClockMap:
 
     def board_seconds(self, t_us: int) -> float:
         """Unwrapped board time (s) of a raw uint32 us stamp."""
+        return self.board_us(t_us) * 1e-6
+
+    def board_us(self, t_us: int) -> int:
+        """Unwrapped board time (integer us) of a raw uint32 us stamp."""
         if self._last_raw is not None and t_us < self._last_raw and \
                 self._last_raw - t_us > 0x80000000:
             self._wraps += 1
         self._last_raw = t_us
-        return (self._wraps * 2 ** 32 + t_us) * 1e-6
+        return self._wraps * 2 ** 32 + t_us
 
     def to_host(self, t_us: int) -> Optional[float]:
         """Host time (s) of a board stamp with the current map (None before any sample)."""
