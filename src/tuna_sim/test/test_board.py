@@ -160,3 +160,105 @@ def test_a_v1_host_gets_bad_version_and_moves_nothing():
     assert b.parser.stats.v1_frames == 1
     errors = [m for m in frames_of(b) if isinstance(m, p.ErrorReport)]
     assert [(e.code, e.count) for e in errors] == [(p.ERR_BAD_VERSION, 1)]
+
+
+# ---------------------------------------------------------------- lockstep
+def lockstep_board(**kw):
+    return Board(FishSimulator(seed=3), bus_voltage=13.5, timing='lockstep',
+                 command_delay=0.002, **kw)
+
+
+def _telemetry(msgs):
+    return [m for m in msgs if isinstance(m, p.Telemetry)]
+
+
+def test_lockstep_board_waits_for_the_answer_and_resends_the_same_sample():
+    b = lockstep_board()
+    host = p.FrameParser()
+    b.boot()
+    first = frames_of(b, host)
+    assert isinstance(first[0], p.Hello) and _telemetry(first)[0].t_us == 0
+    # Nothing but answers moves board time: heartbeats, commands and resends do not.
+    seq = p.Sequencer()
+    b.receive(seq.frame(p.Heartbeat(5, 1)))
+    b.receive(seq.frame(p.CoilCommand((0.0,) * 3, (False,) * 3)))   # applied at once
+    for _ in range(3):
+        b.resend()
+    again = frames_of(b, host)
+    assert b.t == 0.0 and b.waiting and b.counters.resends == 3
+    tel = _telemetry(again)
+    # New frames (the host's parser takes every one), the sample of board time 0 each time.
+    assert [t.hall for t in tel] == [_telemetry(first)[0].hall] * 3
+    assert [m.t_us for m in again if isinstance(m, p.GroundTruth)] == [0, 0, 0]
+    with pytest.raises(RuntimeError):
+        b.advance_to(0.1)
+    # The answer to another time is not applied; the answer to t = 0 runs one period.
+    b.receive(seq.frame(p.StepCommand(10_000, p.CoilCommand((5.0,) * 3, (True,) * 3))))
+    assert b.t == 0.0 and b.counters.stale_steps == 1
+    b.receive(seq.frame(p.StepCommand(0, p.CoilCommand((5.0,) * 3, (True,) * 3))))
+    tel = _telemetry(frames_of(b, host))
+    assert b.t == pytest.approx(0.01) and [t.t_us for t in tel] == [10_000]
+    assert b.counters.steps == 1 and b.coils_enabled()
+    # A watchdog on board time: waiting a long (wall) time trips nothing.
+    for _ in range(50):
+        b.resend()
+    assert b.coils_enabled() and b.counters.trips == []
+
+
+def test_lockstep_board_is_the_simulators_step_command_bit_for_bit():
+    """Each answer: the previous command for command_delay, then the answer's for the rest of
+    the period, as the simulator node steps (FishSimulator.step_command); the telemetry is
+    the simulator's own sensor reading (the Hall counts are its quantised angles), resends or
+    not. The commands are whole millivolts, as the frame carries them."""
+    b = lockstep_board()
+    ref = FishSimulator(seed=3)
+    host, seq = p.FrameParser(), p.Sequencer()
+    b.boot()
+    reading = ref.read_sensors()
+    res = 2.0 * math.pi / p.HALL_COUNTS
+    for k in range(150):
+        tel = _telemetry(frames_of(b, host))[-1]
+        assert tel.t_us == 10_000 * k
+        angles = [(h - p.HALL_ZERO) * res for h in tel.hall]
+        assert angles == [float(a) for a in reading.joint_angles]
+        mv = [int(round(1000 * (-20.0 * a + 4.0 * math.sin(0.19 * k)))) for a in angles]
+        if k % 5 == 0:
+            b.resend()
+        b.receive(seq.frame(p.StepCommand(tel.t_us, p.CoilCommand(
+            tuple(m * p.VOLT_LSB for m in mv), (True,) * 3))))
+        ref.step_command(0.01, [m * p.VOLT_LSB for m in mv], 'cruise', 0.002)
+        reading = ref.read_sensors()
+    assert b.t == ref.t and np.array_equal(b.sim._y, ref._y)
+    assert b.counters.steps == 150 and b.counters.resends == 30
+
+
+def test_lockstep_config_resends_the_waiting_step_and_acknowledges_the_timing():
+    b = lockstep_board()
+    host, seq = p.FrameParser(), p.Sequencer()
+    b.boot()
+    frames_of(b, host)   # what the host did not hear (it connects later)
+    b.receive(seq.frame(p.Hello(9, p.ROLE_HOST)))
+    b.receive(seq.frame(p.Config(telemetry_hz=100, lockstep=False)))
+    msgs = frames_of(b, host)
+    [ack] = [m for m in msgs if isinstance(m, p.Config)]
+    assert ack.lockstep and ack.ground_truth   # what is in force: lockstep
+    assert [t.t_us for t in _telemetry(msgs)] == [0]
+    assert _telemetry(msgs)[0].status & p.STATUS_CONFIGURED
+    # A period that is no whole number of ticks, or shorter than the delay: rejected.
+    for hz in (300, 1000):
+        b.receive(seq.frame(p.Config(telemetry_hz=hz)))
+    errors = [m for m in frames_of(b, host) if isinstance(m, p.ErrorReport)]
+    assert [e.code for e in errors] == [p.ERR_CONFIG_REJECTED]   # one per 0.1 s of board time
+    assert b.counters.configs_rejected == 2 and b.config.telemetry_hz == 100
+    with pytest.raises(ValueError, match='command_delay'):
+        Board(FishSimulator(), 13.5, timing='lockstep', command_delay=0.0015)
+
+
+def test_a_real_time_board_takes_a_step_as_a_command_and_acknowledges_real_time():
+    b = make_board()
+    seq = p.Sequencer()
+    b.receive(seq.frame(p.Config(lockstep=True)))
+    b.receive(seq.frame(p.StepCommand(123, p.CoilCommand((4.0,) * 3, (True,) * 3))))
+    b.advance_to(0.01)
+    [ack] = [m for m in frames_of(b) if isinstance(m, p.Config)]
+    assert not ack.lockstep and b.counters.commands == 1 and b.coils_enabled()

@@ -1,6 +1,8 @@
 """The emulator process through a real pseudo-terminal: handshake, frames, watchdog, faults,
-unplug."""
+unplug; in lockstep: stepping on answers, a corrupted answer, faults that only delay."""
 
+import dataclasses
+import math
 import os
 import subprocess
 import sys
@@ -14,23 +16,32 @@ from tuna_sim.emulator import control
 SRC = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 
 
-@pytest.fixture
-def emulator(tmp_path):
-    link = str(tmp_path / 'tty-board')
-    log = str(tmp_path / 'telemetry.csv')
+def _start(folder, *args):
+    link = str(folder / 'tty-board')
+    log = str(folder / 'telemetry.csv')
     env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get('PYTHONPATH', ''))
     proc = subprocess.Popen([sys.executable, '-m', 'tuna_sim.emulator', '--link', link,
-                             '--telemetry-log', log], env=env,
+                             '--telemetry-log', log, *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 20
     while not os.path.exists(link + '.ctl'):
         assert proc.poll() is None, proc.stdout.read()
         assert time.monotonic() < deadline, 'emulator did not come up'
         time.sleep(0.05)
-    yield link, proc, log
+    return link, proc, log
+
+
+def _stop(link, proc):
     proc.terminate()
     proc.wait(timeout=10)
     assert not os.path.exists(link), 'the link was not removed on exit'
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    link, proc, log = _start(tmp_path)
+    yield link, proc, log
+    _stop(link, proc)
 
 
 def read_frames(port, seconds, parser):
@@ -114,3 +125,114 @@ def test_bad_arguments_are_refused_with_reasons(tmp_path):
                         str(tmp_path / 'x'), '--fault-rate', '1.5'], env=env,
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and '--fault-rate must be in [0, 1]' in r.stderr
+
+
+# ---------------------------------------------------------------- lockstep
+class LockstepHost:
+    """A minimal lockstep host on the pty: handshake, then one STEP per telemetry."""
+
+    def __init__(self, link):
+        self.port = serial.Serial(link, p.DEFAULT_BAUD, timeout=0.01)
+        self.port.reset_input_buffer()
+        self.seq = p.Sequencer()
+        self.parser = p.FrameParser()
+        self.port.write(self.seq.frame(p.Hello(0x5EED, p.ROLE_HOST)))
+        self.port.write(self.seq.frame(p.Config(lockstep=True)))
+        self.acks = []
+        end = time.monotonic() + 5.0
+        while not self.acks:   # what comes before the acknowledgement is not taken
+            assert time.monotonic() < end, 'no CONFIG_ACK'
+            self.acks += [f.message() for f in self.parser.feed(self.port.read(4096))
+                          if f.msg_id == p.MSG_CONFIG_ACK]
+
+    def telemetry(self, after_us=-1, timeout=5.0):
+        """The next telemetry frames (board times > after_us, or a repeat of after_us)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for f in self.parser.feed(self.port.read(4096)):
+                m = f.message()
+                if isinstance(m, p.Config):
+                    self.acks.append(m)
+                elif isinstance(m, p.Telemetry) and m.t_us >= after_us:
+                    return m
+        raise AssertionError(f'no telemetry after {after_us} us')
+
+    def answer(self, tel, volts=None):
+        angles = [(h - p.HALL_ZERO) * 2 * math.pi / p.HALL_COUNTS for h in tel.hall]
+        if volts is None:   # a servo on a sine: a closed loop through the board
+            ref = 0.2 * math.sin(2 * math.pi * 3.0 * tel.t_us * 1e-6)
+            volts = tuple(max(-13.5, min(13.5, 40.0 * (ref - a))) for a in angles)
+        frame = self.seq.frame(p.StepCommand(tel.t_us, p.CoilCommand(volts, (True,) * 3)))
+        self.port.write(frame)
+        return frame
+
+
+def _lockstep_run(folder, steps, faults=()):
+    link, proc, log = _start(folder, '--timing', 'lockstep', '--seed', '4')
+    try:
+        host = LockstepHost(link)
+        for fault in faults:
+            assert control(link + '.ctl', fault)['ok']
+        tel, seen = host.telemetry(0), []
+        while len(seen) < steps:
+            if seen and tel.t_us == seen[-1].t_us:   # the board repeats a step: answer again
+                host.answer(tel)
+            else:
+                seen.append(tel)
+                host.answer(tel)
+            tel = host.telemetry(seen[-1].t_us)
+        return seen, control(link + '.ctl', 'status'), host.acks
+    finally:
+        _stop(link, proc)
+
+
+def test_lockstep_board_steps_on_answers_and_a_corrupted_answer_only_delays(tmp_path):
+    link, proc, log = _start(tmp_path, '--timing', 'lockstep', '--resend-timeout', '0.1')
+    ctl = link + '.ctl'
+    try:
+        host = LockstepHost(link)
+        t0 = host.telemetry(0)
+        assert t0.t_us == 0 and host.acks and host.acks[-1].lockstep
+        host.answer(t0, (6.0, 6.0, 6.0))
+        t1 = host.telemetry(1)
+        assert t1.t_us == 10_000
+        # No answer: board time stands still (no watchdog trip with the coils on), and the
+        # board repeats its telemetry every resend timeout.
+        time.sleep(0.5)
+        st = control(ctl, 'status')
+        assert st['t'] == pytest.approx(0.01) and st['waiting'] and st['coils_enabled']
+        assert st['trips'] == [] and st['resends'] >= 3 and st['timing'] == 'lockstep'
+        # A corrupted answer is dropped by the board's frame check: nothing moves, no
+        # deadlock: the next repeat gets the answer again.
+        bad = bytearray(host.seq.frame(p.StepCommand(t1.t_us, p.CoilCommand(
+            (6.0,) * 3, (True,) * 3))))
+        bad[10] ^= 0x04
+        host.port.write(bytes(bad))
+        rep = host.telemetry(t1.t_us)
+        assert rep.t_us == t1.t_us and rep.hall == t1.hall   # the same sample, resent
+        host.answer(rep, (6.0, 6.0, 6.0))
+        assert host.telemetry(t1.t_us + 1).t_us == 20_000
+        st = control(ctl, 'status')
+        assert st['steps'] == 2 and st['rx']['bad_crc'] == 1 and st['stale_steps'] == 0
+    finally:
+        _stop(link, proc)
+    # The telemetry log holds each board time once, resends not again.
+    with open(log) as f:
+        assert [int(r.split(',')[0]) for r in f.read().splitlines()[1:]] == [0, 10_000, 20_000]
+
+
+def test_lockstep_runs_are_the_same_with_or_without_link_faults(tmp_path):
+    """Two runs of one closed loop through the board, one with 0.5 % of the bytes corrupted
+    and 5 % of the chunks dropped, both ways: the same telemetry, bit for bit (but the status
+    flags, which say that frames were dropped)."""
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'b').mkdir()
+    clean, st_clean, _ = _lockstep_run(tmp_path / 'a', 60)
+    lossy, st_lossy, _ = _lockstep_run(tmp_path / 'b', 60, ('corrupt 0.005', 'drop 0.05'))
+    assert lossy == [dataclasses.replace(t, status=u.status, last_cmd_seq=u.last_cmd_seq)
+                     for t, u in zip(clean, lossy)]
+    assert max(abs(h - p.HALL_ZERO) for t in clean for h in t.hall) > 50   # it moved
+    assert st_clean['steps'] == st_lossy['steps'] == 60
+    assert st_lossy['bytes_corrupted'] > 0 and st_lossy['chunks_dropped'] > 0
+    assert st_lossy['resends'] > 0 and st_lossy['rx']['bad_crc'] + st_lossy['rx'][
+        'seq_gaps'] > 0

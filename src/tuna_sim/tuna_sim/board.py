@@ -1,10 +1,23 @@
 """Emulator of the tuna H-bridge board (ROS-free): protocol, watchdog, limits, physics.
 
 The board owns time: its clock is the simulator's time (``FishSimulator.t``), advanced in
-ticks of the integration step by :meth:`Board.advance_to`. Bytes from the host go in with
-:meth:`Board.receive` (applied from the next tick), bytes to the host come out of
-:meth:`Board.take_output`. Nothing here reads a clock or touches a file: the process entry
-(``emulator.py``) paces it against wall time and moves the bytes.
+ticks of the integration step. Bytes from the host go in with :meth:`Board.receive`, bytes to
+the host come out of :meth:`Board.take_output`. Nothing here reads a clock or touches a file:
+the process entry (``emulator.py``) moves the bytes and, in real time, paces the board.
+
+Timing (``timing``):
+- realtime: :meth:`Board.advance_to` runs the ticks up to a board time (the emulator follows
+  the wall clock); a coil command is applied from the next tick.
+- lockstep: board time advances only on the host's answers. After the telemetry of board time
+  t_k the board waits; a STEP naming t_k (the answer) makes it hold its previous command for
+  ``command_delay``, apply the answer's command, run the ticks up to t_k + one telemetry
+  period and send that telemetry: exactly ``FishSimulator.step_command(period, volts, mode,
+  command_delay)``, as the simulator node steps in lockstep. A STEP naming another time is
+  not applied (``stale_steps``); a COIL_COMMAND is applied at once, without advancing (the
+  host's coils-off). :meth:`Board.resend` sends the waiting telemetry again (the emulator
+  does after a wall-time timeout: a lost frame either way only delays the run); a CONFIG
+  also resends it. The samples are taken once per board time, so a resend draws no noise
+  and the run is the same whatever was lost or repeated on the link.
 
 Board behaviour (the protocol version of tuna_joint_control.protocol, docs/protocol.md):
 - HELLO at boot (board time 0) and in answer to each HELLO of the host, with the board's
@@ -18,13 +31,15 @@ Board behaviour (the protocol version of tuna_joint_control.protocol, docs/proto
 - overcurrent: |i| > ``max_current`` -> that bridge off for the tick, flag OVERCURRENT;
 - telemetry at ``telemetry_hz`` (default 100 Hz), stamped with the board clock (uint32 us);
   GROUND_TRUTH after each telemetry when the host asked for it (emulator extension);
-- heartbeat at 10 Hz; CONFIG answered by CONFIG_ACK (or ERROR config_rejected);
+- heartbeat at 10 Hz of board time; CONFIG answered by CONFIG_ACK (or ERROR
+  config_rejected), whose lockstep flag is the board's timing whatever the host asked;
 - corrupt frames are counted; an ERROR frame per error kind at most every 0.1 s (a valid
   frame of protocol v1 counts as bad_version).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import secrets
@@ -61,6 +76,13 @@ class BoardCounters:
     # Board time (s) from the last telemetry frame sent to each coil command's arrival: the
     # latency of the host's loop as the plant sees it (the simulator's command_delay).
     command_latency: List[float] = field(default_factory=list)
+    # Lockstep: answers taken (periods run), telemetry resent, STEPs naming another time.
+    steps: int = 0
+    resends: int = 0
+    stale_steps: int = 0
+
+
+TIMINGS = ('realtime', 'lockstep')
 
 
 class Board:
@@ -69,15 +91,29 @@ class Board:
     def __init__(self, sim: FishSimulator, bus_voltage: float, ground_truth: bool = True,
                  config: Optional[p.Config] = None,
                  on_telemetry: Optional[Callable[[p.Telemetry], None]] = None,
-                 session: Optional[int] = None) -> None:
+                 session: Optional[int] = None, timing: str = 'realtime',
+                 command_delay: float = 0.0) -> None:
         if sim.joint_mode != 'em':
             raise ValueError('the board drives coils: the simulator needs em joints')
         if sim.n != p.N_JOINTS:
             raise ValueError(f'the board has {p.N_JOINTS} bridges, the simulator {sim.n}')
+        if timing not in TIMINGS:
+            raise ValueError(f'timing must be one of {", ".join(TIMINGS)}, got {timing!r}')
+        self.timing = timing
+        self.lockstep = timing == 'lockstep'
         self.sim = sim
+        self._delay_ticks = _ticks(command_delay, sim.dt)
+        if self._delay_ticks is None:
+            raise ValueError('command_delay must be a non-negative multiple of dt')
+        self.command_delay = self._delay_ticks * sim.dt
         self.bus_voltage = float(bus_voltage)
         self.has_ground_truth = ground_truth
-        self.config = config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE))
+        self.config = dataclasses.replace(
+            config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE)),
+            lockstep=self.lockstep)
+        why = self._lockstep_problem(self.config)
+        if why:
+            raise ValueError(why)
         self.configured = False
         self.on_telemetry = on_telemetry
         self.session = secrets.randbits(32) if session is None else session & 0xFFFFFFFF
@@ -100,6 +136,8 @@ class Board:
         self._next_heartbeat_t = 0.0
         self._error_t: dict = {}
         self._rx_seen = {code: 0 for code in _RX_ERRORS}
+        # Lockstep: the telemetry (and ground truth) sent last, until its answer comes.
+        self._pending: Optional[Tuple[p.Telemetry, Optional[p.GroundTruth]]] = None
 
     # ------------------------------------------------------------------ host side
     @property
@@ -146,14 +184,21 @@ class Board:
                 self._send(p.Hello(self.session, p.ROLE_BOARD))
         elif isinstance(msg, p.CoilCommand):
             self._apply_command(msg, f.seq)
+        elif isinstance(msg, p.StepCommand):
+            if self.lockstep:
+                self._step(msg, f.seq)
+            else:
+                self._apply_command(msg.command, f.seq)   # a real-time board: a command
         elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG:
             problems = msg.problems()
-            if problems:
+            why = self._lockstep_problem(msg)
+            if problems or why:
                 self.counters.configs_rejected += 1
                 self._error(p.ERR_CONFIG_REJECTED, f.seq, self.counters.configs_rejected)
                 return
             if not self.has_ground_truth:
                 msg.ground_truth = False
+            msg.lockstep = self.lockstep   # the acknowledgement says what is in force
             self.config = msg
             self.configured = True
             # Restart the telemetry grid at the new rate from the next grid point.
@@ -161,7 +206,57 @@ class Board:
                 (self.t + 0.5 * self.sim.dt) * msg.telemetry_hz)) + 1
             self.counters.configs += 1
             self._send(msg, p.MSG_CONFIG_ACK)
+            if self.waiting:
+                self.resend()   # the host is configured: it takes the waiting step now
         # Heartbeats from the host prove the link only; they do not feed the watchdog.
+
+    def _lockstep_problem(self, cfg: p.Config) -> str:
+        """Why a lockstep board cannot run a configuration ('' if it can)."""
+        if not self.lockstep:
+            return ''
+        n = _ticks(1.0 / cfg.telemetry_hz, self.sim.dt)
+        if n is None or n < 1:
+            return (f'lockstep: the telemetry period 1/{cfg.telemetry_hz} s must be a whole '
+                    f'number of ticks of {self.sim.dt} s')
+        if self._delay_ticks > n:
+            return (f'lockstep: the command delay {self.command_delay} s exceeds the telemetry '
+                    f'period 1/{cfg.telemetry_hz} s')
+        return ''
+
+    # ------------------------------------------------------------------ lockstep
+    @property
+    def waiting(self) -> bool:
+        """Lockstep: a telemetry has been sent and its answer not yet taken."""
+        return self._pending is not None
+
+    def resend(self) -> None:
+        """Lockstep: send the waiting telemetry (and its ground truth) again, new sequence
+        numbers, the status flags of now; the sample itself is not taken again."""
+        if self._pending is None:
+            return
+        tel, truth = self._pending
+        self._send(dataclasses.replace(tel, status=self.status_flags(),
+                                       last_cmd_seq=self._last_cmd_seq))
+        self._status_sticky = 0
+        if truth is not None and self.config.ground_truth:
+            self._send(truth)
+        self.counters.resends += 1
+
+    def _step(self, msg: p.StepCommand, seq: int) -> None:
+        """Lockstep: the answer to the waiting telemetry runs one period; any other is
+        stale."""
+        if self._pending is None or msg.t_us != self._pending[0].t_us:
+            self.counters.stale_steps += 1
+            return
+        self._pending = None
+        n = _ticks(1.0 / self.config.telemetry_hz, self.sim.dt)
+        for _ in range(self._delay_ticks):
+            self.tick()
+        self._apply_command(msg.command, seq)
+        for _ in range(n - self._delay_ticks):
+            self.tick()
+        self.counters.steps += 1
+        self._send_telemetry()
 
     def _apply_command(self, cmd: p.CoilCommand, seq: int) -> None:
         self.counters.commands += 1
@@ -181,15 +276,25 @@ class Board:
             self.counters.command_latency.append(self.t - self._last_tel_t)
 
     # ------------------------------------------------------------------ time
+    def boot(self) -> None:
+        """Power on: the HELLO and the sample of board time 0 (once)."""
+        if self._booted:
+            return
+        self._booted = True
+        self._send(p.Hello(self.session, p.ROLE_BOARD))   # the boot announcement
+        if self.lockstep:
+            self._send_telemetry()   # then wait for its answer
+        elif self._next_telemetry_k == 0:
+            self._emit()  # the sample of board time 0
+
     def advance_to(self, t: float) -> int:
-        """Run ticks until board time reaches ``t`` (s); returns the number of ticks."""
+        """Real time: run ticks until board time reaches ``t`` (s); returns the number of
+        ticks."""
+        if self.lockstep:
+            raise RuntimeError('a lockstep board advances on the host\'s answers only')
         n = 0
         dt = self.sim.dt
-        if not self._booted:
-            self._booted = True
-            self._send(p.Hello(self.session, p.ROLE_BOARD))   # the boot announcement
-        if self._next_telemetry_k == 0:
-            self._emit()  # the sample of board time 0
+        self.boot()
         while self.sim.t + 0.5 * dt <= t:
             self.tick()
             n += 1
@@ -228,10 +333,10 @@ class Board:
 
     def _emit(self) -> None:
         # Telemetry on a grid of the telemetry period from board time 0 (no drift): the
-        # first tick at or after each grid point.
+        # first tick at or after each grid point (lockstep: sent by the step itself).
         period = 1.0 / self.config.telemetry_hz
         k = int(math.floor((self.t + 0.5 * self.sim.dt) / period))
-        if k >= self._next_telemetry_k:
+        if k >= self._next_telemetry_k and not self.lockstep:
             self._next_telemetry_k = k + 1
             self._send_telemetry()
         if self.t + 1e-9 >= self._next_heartbeat_t:
@@ -259,6 +364,8 @@ class Board:
             self.on_telemetry(tel)
         if truth is not None:
             self._send(truth)
+        if self.lockstep:
+            self._pending = (tel, truth)
 
     def sample(self) -> Tuple[p.Telemetry, Optional[p.GroundTruth]]:
         """Raw telemetry (and ground truth if asked for) at the current state."""
@@ -284,6 +391,14 @@ class Board:
 # Error code -> the parser counters it reports (all frames the board could not use).
 _RX_ERRORS = {p.ERR_BAD_CRC: ('bad_crc',), p.ERR_BAD_LENGTH: ('bad_length',),
               p.ERR_UNKNOWN_ID: ('unknown_id',), p.ERR_BAD_VERSION: ('bad_version', 'v1_frames')}
+
+
+def _ticks(duration: float, dt: float) -> Optional[int]:
+    """The whole number of ticks of dt in duration (None if it is not one, or negative)."""
+    n = round(duration / dt)
+    if n < 0 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
+        return None
+    return int(n)
 
 
 def p_mode_name(code: int) -> str:

@@ -1,15 +1,26 @@
 """`emulator`: the tuna H-bridge board emulated on the device side of a serial link.
 
-    emulator --link PATH [--fault-rate R] [--drop-rate R] [--control SOCK] ...
+    emulator --link PATH [--timing realtime|lockstep] [--seed N] [--fault-rate R]
+             [--drop-rate R] [--control SOCK] ...
     emulator --port /dev/ttyUSB1 ...       # a real serial port (e.g. a null-modem pair)
 
 With --link it opens a pseudo-terminal, puts it in raw mode and makes PATH a symlink to the
 terminal's device (/dev/pts/N): the bridge opens PATH like a USB serial adapter. The board
 core (tuna_sim.board.Board) speaks the protocol of tuna_joint_control.protocol
-(docs/protocol.md; a HELLO at start and in answer to each HELLO of the host) and runs the
-simulator in real time: board time follows the wall clock in ticks of the integration step;
-bytes are read between ticks, so a command is applied at most one tick (1 ms) after it
-arrives.
+(docs/protocol.md; a HELLO at start and in answer to each HELLO of the host). --seed N seeds
+the sensor noise (as `tuna run --seed N` seeds the simulator's) and, with N + 1, the faults.
+
+Timing (--timing):
+- realtime (default): board time follows the wall clock in ticks of the integration step;
+  bytes are read between ticks, so a command is applied at most one tick (1 ms) after it
+  arrives.
+- lockstep: board time advances only on the host's answers (STEP frames, docs/protocol.md
+  *Lockstep*): one telemetry period per answer, the answer's command applied after
+  --command-delay (the simulator's command_delay, default 2 ms), exactly as `tuna run
+  --backend sim` steps. Nothing depends on the wall clock but the resend: a telemetry whose
+  answer has not come within --resend-timeout (wall time, default 0.1 s) is sent again, so a
+  frame lost either way only delays the run. Run the bridge with timing lockstep (`tuna run
+  --backend hbridge --timing lockstep`); the handshake refuses a host of the other timing.
 
 Fault injection, on the control socket (a UNIX stream socket, default PATH.ctl; one line in,
 one JSON line out; `tuna_sim.emulator.control(sock, 'status')` is a client):
@@ -23,9 +34,16 @@ one JSON line out; `tuna_sim.emulator.control(sock, 'status')` is a client):
                         new pty is made and PATH points to it
     quit                exit
 
---telemetry-log FILE writes every telemetry frame as sent (before any corruption) as CSV, so a
-test can check that nothing else was published. SIGINT/SIGTERM exit cleanly (PATH and the
-socket are removed).
+In lockstep the faults cost wall time only: a corrupted or dropped telemetry (or ground
+truth) leaves its step incomplete at the host, a corrupted or dropped STEP leaves the board
+waiting; either way the resend after --resend-timeout repeats the step and the host its
+answer. A stall discards what arrives for S s and board time does not advance meanwhile (so
+the watchdog, on board time, does not trip); an unplug is followed by the host's reconnect,
+whose CONFIG makes the board resend the waiting step.
+
+--telemetry-log FILE writes every telemetry frame as first sent (before any corruption; a
+lockstep resend is not written again) as CSV, so a test can check that nothing else was
+published. SIGINT/SIGTERM exit cleanly (PATH and the socket are removed).
 """
 
 import argparse
@@ -44,8 +62,8 @@ from typing import Dict, Optional
 import numpy as np
 from tuna_joint_control import protocol as p
 
-from .board import Board, LinkFaults
-from .params import FishParams
+from .board import Board, LinkFaults, TIMINGS
+from .params import COMMAND_DELAY_S, FishParams
 from .simulator import FishSimulator
 
 
@@ -61,6 +79,7 @@ def _latency_stats(latency: list) -> Dict[str, Optional[float]]:
 
 
 MAX_LAG_S = 1.0   # behind wall time by more than this: resynchronise (counted)
+RESEND_TIMEOUT_S = 0.1   # lockstep: wall time without an answer before a resend
 
 
 def control(sock_path: str, command: str, timeout: float = 5.0) -> Dict:
@@ -158,7 +177,9 @@ class Emulator:
             self.log.write('t_us,hall1,hall2,hall3,gyro_x,gyro_y,gyro_z,accel_x,accel_y,'
                            'accel_z,status\n')
         self.board = Board(sim, args.bus_voltage, ground_truth=not args.no_ground_truth,
-                           on_telemetry=self._log_telemetry)
+                           on_telemetry=self._log_telemetry, timing=args.timing,
+                           command_delay=args.command_delay)
+        self.resend_timeout = args.resend_timeout
         self.faults = LinkFaults(args.fault_rate, args.drop_rate, seed=args.seed + 1)
         self.link = Link(args.link, args.port, args.baud)
         self.ctl_path = args.control or (f'{args.link}.ctl' if args.link else None)
@@ -259,7 +280,10 @@ class Emulator:
             'bytes_corrupted': self.faults.corrupted, 'chunks_dropped': self.faults.dropped,
             'unplugs': self.unplugs, 'stalls': self.stalls, 'max_lag_s': self.max_lag,
             **_latency_stats(b.counters.command_latency),
-            'lag_resets': self.lag_resets,
+            'lag_resets': self.lag_resets, 'timing': b.timing,
+            'command_delay_s': b.command_delay if b.lockstep else None,
+            'steps': b.counters.steps, 'resends': b.counters.resends,
+            'stale_steps': b.counters.stale_steps, 'waiting': b.waiting,
         }
 
     # ------------------------------------------------------------------ main loop
@@ -279,15 +303,18 @@ class Emulator:
         print(f'emulator: board on {self.link.device}'
               + (f' (link {self.link.link})' if self.link.link else '')
               + (f', control {self.ctl_path}' if self.ctl_path else ''), flush=True)
+        if self.board.lockstep:
+            try:
+                self._run_lockstep()
+            finally:
+                self.close()
+            return 0
         dt = self.board.sim.dt
         self.wall0 = time.monotonic()
         try:
             while self.running:
                 now = time.monotonic()
-                if self.unplug_until is not None and now >= self.unplug_until:
-                    self.unplug_until = None
-                    self.link.open()
-                    print(f'emulator: replugged on {self.link.device}', flush=True)
+                self._replug(now)
                 self._pump_in(now)
                 target = now - self.wall0
                 lag = target - self.board.t
@@ -312,6 +339,35 @@ class Emulator:
             self.close()
         return 0
 
+    def _replug(self, now: float) -> None:
+        if self.unplug_until is not None and now >= self.unplug_until:
+            self.unplug_until = None
+            self.link.open()
+            print(f'emulator: replugged on {self.link.device}', flush=True)
+
+    def _run_lockstep(self) -> None:
+        """Board time advances in Board.receive, on the host's answers; here only the bytes
+        move, and the waiting telemetry is resent after resend_timeout of wall time."""
+        b = self.board
+        b.boot()
+        mark, t_sent = None, time.monotonic()
+        while self.running:
+            now = time.monotonic()
+            self._replug(now)
+            self._pump_in(now)
+            c = b.counters
+            if (c.telemetry_sent, c.resends) != mark:
+                mark, t_sent = (c.telemetry_sent, c.resends), now
+            elif b.waiting and now - t_sent >= self.resend_timeout:
+                b.resend()
+            self._pump_out(now)
+            wait = min(0.05, max(0.0, t_sent + self.resend_timeout - time.monotonic()))
+            fds = [f for f in (self.link.fd, self.ctl.fileno() if self.ctl else None)
+                   if f is not None]
+            ready, _, _ = select.select(fds, [], [], wait)
+            if self.ctl is not None and self.ctl.fileno() in ready:
+                self._serve_control(time.monotonic())
+
     def close(self) -> None:
         self.link.close()
         if self.ctl is not None:
@@ -335,7 +391,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help='probability per byte of a flipped bit, both directions')
     ap.add_argument('--drop-rate', type=float, default=0.0,
                     help='probability of dropping each written chunk')
-    ap.add_argument('--seed', type=int, default=0, help='sensor noise and fault seed')
+    ap.add_argument('--seed', type=int, default=0,
+                    help='sensor noise seed (as tuna run --seed); the faults use seed + 1')
+    ap.add_argument('--timing', choices=TIMINGS, default='realtime',
+                    help='realtime: board time follows the wall clock; lockstep: one telemetry '
+                         'period per answer of the host (deterministic)')
+    ap.add_argument('--command-delay', type=float, default=COMMAND_DELAY_S,
+                    help='lockstep: board time from a telemetry to its answer taking effect, '
+                         's (the simulator\'s command_delay)')
+    ap.add_argument('--resend-timeout', type=float, default=RESEND_TIMEOUT_S,
+                    help='lockstep: wall time without an answer before the telemetry is '
+                         'sent again, s')
     ap.add_argument('--env', choices=('water', 'air-pivot'), default='water')
     ap.add_argument('--bus-voltage', type=float, default=13.5, help='H-bridge supply, V')
     ap.add_argument('--dt', type=float, default=0.001, help='integration step = tick, s')
@@ -355,6 +421,13 @@ def validate(a: argparse.Namespace) -> list:
         problems.append(f'--bus-voltage must be in (0, {p.MAX_VOLTAGE_WIRE}] V')
     if not 1e-5 <= a.dt <= 0.01:
         problems.append('--dt must be in [1e-5, 0.01] s')
+    elif not 0.0 <= a.command_delay <= 0.1 or \
+            abs(round(a.command_delay / a.dt) * a.dt - a.command_delay) > 1e-9:
+        problems.append('--command-delay must be a multiple of --dt in [0, 0.1] s')
+    if not 0.001 <= a.resend_timeout <= 60.0:
+        problems.append('--resend-timeout must be in [0.001, 60] s')
+    if a.seed < 0:
+        problems.append('--seed must not be negative')
     if a.link and not os.path.isdir(os.path.dirname(os.path.abspath(a.link))):
         problems.append(f'--link: folder of {a.link} does not exist')
     return problems
@@ -366,7 +439,11 @@ def main(argv=None) -> int:
     if problems:
         print('error: ' + '; '.join(problems), file=sys.stderr)
         return 2
-    emu = Emulator(args)
+    try:
+        emu = Emulator(args)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
 
     def stop(signum, frame):
         emu.running = False
