@@ -1,11 +1,12 @@
-"""ROS-free core of the bridge: calibration, the command guard and the version handshake
-(explicit times)."""
+"""ROS-free core of the bridge: calibration, the command guard, the version handshake
+(explicit times) and lockstep (board times)."""
 
 import math
 
 import pytest
 from tuna_joint_control import protocol as p
-from tuna_joint_control.hbridge import Calibration, CommandGuard, Handshake, telemetry_problem
+from tuna_joint_control.hbridge import (Calibration, CommandGuard, Handshake, Lockstep,
+                                        telemetry_problem)
 
 
 def test_calibration_inverts_the_board_encoding_and_wraps():
@@ -88,3 +89,86 @@ def test_handshake_refuses_a_board_announcing_another_version():
     hs.start(session=1)
     assert hs.on_message(*_board_hello(version=3)) == 'refused'
     assert 'announces serial protocol v3, this bridge v2' in hs.refusal
+
+
+def test_handshake_refuses_a_board_of_the_other_timing():
+    for host_lockstep in (False, True):
+        cfg = p.Config(lockstep=host_lockstep)
+        hs = Handshake(cfg)
+        hs.start(session=1)
+        hs.on_message(*_board_hello())
+        ack = p.Config(lockstep=not host_lockstep)
+        assert hs.on_message(p.MSG_CONFIG_ACK, ack) == 'refused' and not hs.established
+        assert '\n' not in hs.refusal and hs.check_peer(p.LinkStats()) == hs.refusal
+        assert ('this bridge on real time' if not host_lockstep else
+                'this bridge in lockstep') in hs.refusal
+        hs.start(session=2)
+        hs.on_message(*_board_hello())
+        assert hs.on_message(p.MSG_CONFIG_ACK, cfg) == 'configured'
+
+
+def _tel(t_us, hall=(2048, 2048, 2048)):
+    return p.Telemetry(t_us, hall, (0,) * 3, (0,) * 3, (0,) * 3, 13500, 0, 0)
+
+
+def _truth(t_us):
+    return p.GroundTruth(t_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def _answer(ls, t_ns, volts=(1.0, 2.0, 3.0)):
+    out = None
+    for j, v in enumerate(volts, 1):
+        out, _ = ls.command(j, t_ns, v, True, 0)
+    return out
+
+
+def test_lockstep_publishes_each_board_time_once_complete_and_after_the_start():
+    ls = Lockstep(CommandGuard(13.5), truth=True, autostart=False)
+    assert ls.take(_tel(0)) == (None, None)              # its ground truth still to come
+    kind, step = ls.take(_truth(0))
+    assert kind == 'held' and ls.held is step and ls.current is None
+    assert ls.take(_tel(0)) == (None, None)              # a resend before the start: held
+    kind, step = ls.take(_truth(0))
+    assert kind == 'held' and ls.held is step
+    assert _answer(ls, 0) is None                        # nothing to answer before the start
+    assert ls.start() is step and ls.current is step and step.t_ns == 0
+    assert ls.missing() == [1, 2, 3]
+    # The answer: one STEP once all three joints are in, through the guard, naming t_us.
+    assert ls.command(1, 0, 1.0, True, 0) == (None, None)
+    assert ls.command(2, 0, 99.0, True, 0) == (None, 'limited')
+    got, _ = ls.command(3, 0, -3.0, False, 0)
+    assert got == p.StepCommand(0, p.CoilCommand((1.0, 13.5, 0.0), (True, True, False), 0))
+    ls.sent(b'frame0')
+    # The board sends step 0 again (its STEP was lost): the same frame again; its ground truth
+    # and late commands change nothing.
+    assert ls.take(_tel(0)) == ('resend', b'frame0')
+    assert ls.take(_truth(0)) == (None, None)
+    assert ls.command(1, 0, 5.0, True, 0) == (None, None)
+    # The next board time; a telemetry lost on the way (only its ground truth came) is
+    # completed by the resend.
+    assert ls.take(_truth(10_000)) == (None, None)
+    kind, step1 = ls.take(_tel(10_000, (2050, 2048, 2048)))
+    assert kind == 'step' and step1.t_ns == 10_000_000 and step1.telemetry.hall[0] == 2050
+    assert ls.command(1, 0, 1.0, True, 0) == (None, None)   # an answer to a step gone
+    c = ls.counters
+    # Late: the three before the start, the one after the answer, the one for step 0.
+    assert (c.steps, c.repeats, c.answers, c.answer_resends, c.late_commands) == (2, 1, 1, 1, 5)
+    assert ls.take(_tel(0)) == (None, None) and ls.counters.stale_steps == 1
+
+
+def test_lockstep_without_ground_truth_and_its_end():
+    ls = Lockstep(CommandGuard(13.5), truth=False, duration_ns=20_000_000)
+    for k in range(3):
+        kind, step = ls.take(_tel(10_000 * k))
+        assert kind == 'step' and step.truth is None
+        got = _answer(ls, step.t_ns)
+        if k < 2:
+            assert got.t_us == 10_000 * k
+            ls.sent(b'f%d' % k)
+    # Board time 0.02 s is the end: published, not answered.
+    assert got is None and ls.finished and ls.missing() == []
+    assert ls.take(_tel(20_000)) == (None, None)
+    # Board time past 2^32 us is unwrapped: still increasing.
+    ls2 = Lockstep(CommandGuard(13.5), truth=False)
+    ls2.take(_tel(2 ** 32 - 10_000))
+    assert ls2.take(_tel(0))[1].t_ns == 2 ** 32 * 1000

@@ -7,7 +7,13 @@ Calibration (SI units, radians):
     i_k     = 1e-3 * current_raw (A), V_bus = 1e-3 * bus_raw (V)
 
 Handshake (explicit times, s): on each connection HELLO until the board answers with its
-HELLO, then CONFIG until CONFIG_ACK; a board that speaks protocol v1 is refused.
+HELLO, then CONFIG until CONFIG_ACK; a board that speaks protocol v1 is refused, and so is a
+board whose timing (the CONFIG_ACK's lockstep flag) is not the bridge's.
+
+Lockstep (:class:`Lockstep`, board times): each board time's step (telemetry, and ground
+truth when configured) published once, complete and in order; the joints' coil commands
+stamped with it gathered into one STEP answer; a step the board sends again answered by the
+same STEP frame again.
 
 Command guard (explicit times, s): per joint the latest coil command; a non-finite voltage is
 refused (that joint off, counted), a voltage beyond max_voltage is limited (counted); a joint
@@ -19,13 +25,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from . import protocol as p
 
 from tuna_common.constants import GRAVITY
 GYRO_LSB = p.GYRO_LSB_DPS * math.pi / 180.0   # rad/s per count (MPU6050 +-500 dps)
 ACCEL_LSB = p.ACCEL_LSB_G * GRAVITY            # m/s^2 per count (MPU6050 +-2 g)
+# The bridge's timing: realtime (the fish; wall time, board stamps mapped to host time) or
+# lockstep (a board on simulated time, the emulator's --timing lockstep; /clock from it).
+TIMINGS = ('realtime', 'lockstep')
+DEFAULT_TIMING = 'realtime'
 
 
 @dataclass
@@ -231,6 +241,8 @@ class Handshake:
                 self._last_tx = None   # CONFIG at once
                 return 'answered'
         elif msg_id == p.MSG_CONFIG_ACK and self.state == 'config':
+            if msg.lockstep != self.config.lockstep:
+                return self._refuse_timing(msg.lockstep)
             self.state = 'ready'
             return 'configured'
         return None
@@ -248,3 +260,143 @@ class Handshake:
         self.refusal = (f'{what}, this bridge v{p.VERSION}: refused, no coil command sent '
                         f'(the board needs protocol v{p.VERSION} firmware; docs/protocol.md)')
         return 'refused'
+
+    def _refuse_timing(self, board_lockstep: bool) -> str:
+        if board_lockstep:
+            what = ('the board runs in lockstep (an emulator with --timing lockstep), this '
+                    'bridge on real time: refused (run the bridge with timing lockstep: '
+                    'tuna run --timing lockstep)')
+        else:
+            what = ('the board runs on real time, this bridge in lockstep: refused (lockstep '
+                    'needs a board in lockstep, tuna emulator --timing lockstep; the fish '
+                    'runs on real time)')
+        self.state = 'refused'
+        self.refusal = what
+        return 'refused'
+
+
+@dataclass
+class LockstepStep:
+    """One step of a lockstep board: board time (integer ns, unwrapped) and its frames."""
+
+    t_ns: int
+    telemetry: p.Telemetry
+    truth: Optional[p.GroundTruth]
+
+
+@dataclass
+class LockstepCounters:
+    steps: int = 0            # steps published
+    repeats: int = 0          # the board sent the step published last again (it waits)
+    answers: int = 0          # STEP frames sent
+    answer_resends: int = 0   # STEP frames sent again, for a repeated step
+    late_commands: int = 0    # coil commands for another step than the one waiting
+    stale_steps: int = 0      # telemetry from before the step published last (board restart)
+
+
+class Lockstep:
+    """The host's side of lockstep (docs/protocol.md, *Lockstep*), on board time.
+
+    Steps: :meth:`take` gets the board's TELEMETRY and GROUND_TRUTH frames; a board time is
+    published once, when its step is complete (its telemetry, and its ground truth if
+    ``truth``), and never before :meth:`start` (until then the step is held). Answers:
+    :meth:`command` takes each joint's coil command stamped with the step's time (through the
+    guard, at board time) and returns the STEP for the step once all ``n`` are in; the node
+    sends it and hands the frame to :meth:`sent`. When the board sends the step published last
+    again (it waits: the answer or the step was lost), :meth:`take` returns that frame to send
+    again, byte for byte. From board time ``duration_ns`` on (if > 0) no step is answered.
+    """
+
+    def __init__(self, guard: CommandGuard, truth: bool, duration_ns: int = 0,
+                 autostart: bool = True) -> None:
+        if duration_ns < 0:
+            raise ValueError('duration_ns must not be negative')
+        self.guard = guard
+        self.n = guard.n
+        self.truth = truth
+        self.duration_ns = duration_ns
+        self.started = autostart
+        self.finished = False
+        self.counters = LockstepCounters()
+        self.clock = p.ClockMap()
+        self.current: Optional[LockstepStep] = None   # the step published last
+        self._held: Optional[LockstepStep] = None
+        self._partial: Dict[int, Dict[str, p.Message]] = {}
+        self._joints: set = set()
+        self._answer: Optional[bytes] = None
+
+    @property
+    def held(self) -> Optional[LockstepStep]:
+        """The complete step waiting for :meth:`start`."""
+        return self._held
+
+    def start(self) -> Optional[LockstepStep]:
+        """Start publishing; returns the held step to publish now, if any."""
+        self.started = True
+        step, self._held = self._held, None
+        if step is not None:
+            self._publish(step)
+        return step
+
+    def take(self, msg: p.Message) -> Tuple[Optional[str], object]:
+        """A TELEMETRY or GROUND_TRUTH frame of the board: ('step', LockstepStep) to publish,
+        ('resend', frame bytes) to send again, ('held', step), or (None, None)."""
+        t_ns = self.clock.board_us(msg.t_us) * 1000
+        cur = self.current.t_ns if self.current is not None else None
+        if cur is not None and t_ns <= cur:
+            if t_ns < cur:
+                self.counters.stale_steps += isinstance(msg, p.Telemetry)
+                return None, None
+            if not isinstance(msg, p.Telemetry):
+                return None, None
+            self.counters.repeats += 1
+            if self._answer is not None:
+                self.counters.answer_resends += 1
+                return 'resend', self._answer
+            return None, None
+        parts = self._partial.setdefault(t_ns, {})
+        parts['truth' if isinstance(msg, p.GroundTruth) else 'telemetry'] = msg
+        if 'telemetry' not in parts or (self.truth and 'truth' not in parts):
+            return None, None
+        for k in [k for k in self._partial if k <= t_ns]:
+            del self._partial[k]
+        step = LockstepStep(t_ns, parts['telemetry'], parts.get('truth'))
+        if not self.started:
+            self._held = step
+            return 'held', step
+        self._publish(step)
+        return 'step', step
+
+    def _publish(self, step: LockstepStep) -> None:
+        self.current = step
+        self._joints = set()
+        self._answer = None
+        self.counters.steps += 1
+        if self.duration_ns > 0 and step.t_ns >= self.duration_ns:
+            self.finished = True
+
+    def command(self, joint: int, stamp_ns: int, voltage: float, enable: bool,
+                drive_mode: int) -> Tuple[Optional[p.StepCommand], Optional[str]]:
+        """A joint's coil command stamped stamp_ns: (the STEP to send, once all joints of the
+        waiting step are in, else None; the guard's event: 'rejected', 'limited' or None)."""
+        cur = self.current
+        if cur is None or stamp_ns != cur.t_ns or self._answer is not None:
+            self.counters.late_commands += 1
+            return None, None
+        now = cur.t_ns * 1e-9
+        event = self.guard.update(joint, voltage, enable, drive_mode, now)
+        self._joints.add(joint)
+        if len(self._joints) < self.n or self.finished:
+            return None, event
+        return p.StepCommand(cur.telemetry.t_us, self.guard.output(now)), event
+
+    def sent(self, frame: bytes) -> None:
+        """The STEP frame sent for the waiting step (sent again on a repeat)."""
+        self._answer = frame
+        self.counters.answers += 1
+
+    def missing(self) -> List[int]:
+        """Joints (1-based) whose command for the waiting step has not come."""
+        if self.current is None or self._answer is not None or self.finished:
+            return []
+        return [j for j in range(1, self.n + 1) if j not in self._joints]
