@@ -102,8 +102,22 @@ def test_hall_float_path_matches_numpy_and_passes_nan_through() -> None:
     theta = np.random.default_rng(3).uniform(-0.6, 0.6, (200, 3))
     a, b = SensorModel(SensorParams(), 5), SensorModel(SensorParams(), 5)
     for row in theta:
-        z = b.rng.standard_normal(3)
+        z = b.rng_hall.standard_normal(3)
         ref = b.res * np.round((row + b.p.hall_noise * z) / b.res)
         assert np.array_equal(a.hall(row), ref)
     out = a.hall(np.array([0.1, np.nan, np.inf]))
     assert np.isfinite(out[0]) and np.isnan(out[1]) and out[2] == np.inf
+
+
+def test_each_sensor_has_its_own_noise_stream() -> None:
+    # Reading the gyro and accelerometer in between does not change the Hall noise: the sweep
+    # (Hall sensors only) and the simulator node (every sensor) see the same joint angles.
+    theta = np.array([0.1, -0.2, 0.3])
+    a, b = SensorModel(SensorParams(), 7), SensorModel(SensorParams(), 7)
+    for _ in range(50):
+        b.gyro(0.5)
+        b.accel(np.zeros(2))
+        assert np.array_equal(a.hall(theta), b.hall(theta))
+    # Another seed, other streams.
+    seven, eight = SensorModel(SensorParams(), 7), SensorModel(SensorParams(), 8)
+    assert seven.rng_hall.random() != eight.rng_hall.random()

@@ -42,12 +42,18 @@ class SensorModel:
         self.reset(seed)
 
     def reset(self, seed: int) -> None:
-        """Re-seed the noise generator."""
-        self.rng = np.random.default_rng(seed)
+        """Re-seed the noise generators: one stream per sensor (numpy SeedSequence.spawn), so
+        a sensor's noise depends only on the seed and on how often that sensor was read (the
+        sweep reads the Hall sensors alone, the simulator node every sensor, and both see the
+        same joint angles)."""
+        hall, gyro, accel = np.random.SeedSequence(seed).spawn(3)
+        self.rng_hall = np.random.default_rng(hall)
+        self.rng_gyro = np.random.default_rng(gyro)
+        self.rng_accel = np.random.default_rng(accel)
 
     def hall(self, theta: np.ndarray) -> np.ndarray:
         """Quantised noisy joint angles (rad)."""
-        z = self.rng.standard_normal(np.shape(theta))
+        z = self.rng_hall.standard_normal(np.shape(theta))
         if z.ndim == 1 and z.size <= 8:
             # A few joints as plain floats (numpy's per-call cost dominates on a handful of
             # elements); round() and np.round both round half to even: the same values.
@@ -61,12 +67,13 @@ class SensorModel:
 
     def gyro(self, omega: float) -> float:
         """Gyro z reading (rad/s)."""
-        return float(omega + self.p.gyro_bias + self.p.gyro_noise * self.rng.standard_normal())
+        return float(omega + self.p.gyro_bias
+                     + self.p.gyro_noise * self.rng_gyro.standard_normal())
 
     def accel(self, acc_body: np.ndarray) -> np.ndarray:
         """Accelerometer x/y reading (m/s^2) from the true base_link acceleration."""
         return (acc_body + np.asarray(self.p.accel_bias)
-                + self.p.accel_noise * self.rng.standard_normal(2))
+                + self.p.accel_noise * self.rng_accel.standard_normal(2))
 
     def measure(self, t: float, theta: np.ndarray, omega: float, acc_body: np.ndarray,
                 pose: np.ndarray, twist: np.ndarray) -> SensorReading:
