@@ -45,6 +45,10 @@ class RunFailed(Exception):
     pass
 
 
+class StoppedBeforeStart(Exception):
+    """tuna stop while the graph was still coming up: it is stopped without being started."""
+
+
 @dataclass
 class NodeSpec:
     name: str
@@ -234,6 +238,8 @@ class Run:
             log.close()
 
     def check_processes(self) -> None:
+        if self.stop_requested and not self.started and not self.ended:
+            raise StoppedBeforeStart()
         self.check_interrupt()
         for name, p in self.procs.items():
             code = p.poll()
@@ -370,6 +376,10 @@ class Run:
             t_end = time.monotonic() + 0.3
             while time.monotonic() < t_end:
                 rclpy.spin_once(node, timeout_sec=0.05)
+        except StoppedBeforeStart:
+            self.ended = 'stop'
+            print('stop requested (tuna stop) before the run started: stopping the graph',
+                  file=sys.stderr)
         except Interrupted:
             self.interrupted = True
             self.ended = 'interrupted'
