@@ -14,8 +14,9 @@ from tuna_common.spec import ParamSpec, table
 from . import schedule
 from .cpg import CpgConfig, GaitCommand, GaitLimits, validate_command
 from .heading import HeadingControllerConfig
+from .pipeline import HEADING_MODES, PipelineConfig
 from .swing_corrector import SwingCorrectorConfig
-from .swing_prior import ENVIRONMENTS
+from .swing_prior import ENVIRONMENTS, priors
 
 CPG = table((
     ParamSpec('n_joints', 3, 'number of joints', 1, 32),
@@ -45,7 +46,7 @@ CPG = table((
     ParamSpec('correction_max', SwingCorrectorConfig.max_correction_rad,
               "swing corrector: bound on each joint's complex correction", 0.0, 1.5,
               unit='rad'),
-    ParamSpec('estimate_delay', 0.05,
+    ParamSpec('estimate_delay', PipelineConfig.estimate_delay_s,
               'swing estimates are used this long after their stamp, in stamp order, so the '
               'result does not depend on when DDS delivers them', 0.0, 1.0, unit='s'),
     ParamSpec('correction_prior_env', 'water',
@@ -54,7 +55,7 @@ CPG = table((
     ParamSpec('heading_mode', 'off',
               'off, heading (hold heading_target) or yaw_rate (hold yaw_rate_target): the '
               'head gyro closes the loop by biasing every zero offset',
-              choices=('off', 'heading', 'yaw_rate'), read_only=False),
+              choices=HEADING_MODES, read_only=False),
     ParamSpec('heading_target', 0.0,
               'heading to hold, relative to the heading at the start (the gyro gives no '
               'absolute heading)', -math.pi, math.pi, unit='rad', read_only=False),
@@ -102,3 +103,23 @@ def schedule_problems(text: str, initial: GaitCommand, cfg: CpgConfig) -> List[s
     times not increasing, a gait it leads to that the CPG would refuse."""
     entries, out = schedule.from_json(text)
     return out + schedule.problems(entries, initial, cfg)
+
+
+def pipeline_config(values: Dict[str, Any]) -> Tuple[PipelineConfig, GaitCommand]:
+    """The gait pipeline and its first command as the cpg node runs them, from its parameter
+    values (the defaults for those not given): the node and the sweep's control stack
+    (tuna_sim.stack) both build theirs here. The values are taken as checked."""
+    v = {name: spec.default for name, spec in CPG.items()}
+    v.update(values)
+    cfg, cmd = gait(v)
+    n = v['n_joints']
+    jac, corr = priors(v['correction_prior_env']) if n == 3 else ({}, {})
+    return PipelineConfig(
+        cpg=cfg, rate_hz=float(v['rate']), swing_correction=bool(v['swing_correction']),
+        corrector=SwingCorrectorConfig(
+            n_joints=n, gain=v['correction_gain'], settle_periods=v['correction_settle_periods'],
+            max_correction_rad=v['correction_max'], prior=jac, correction_prior=corr),
+        estimate_delay_s=float(v['estimate_delay']), turn_sign=float(v['turn_sign']),
+        heading_mode=v['heading_mode'], heading_target=float(v['heading_target']),
+        yaw_rate_target=float(v['yaw_rate_target']),
+        schedule=schedule.from_json(v['schedule'])[0]), cmd
