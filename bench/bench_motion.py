@@ -88,6 +88,7 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
     stack = ControlStack.build(pending.pop(0)[1], mode, estimator, bus, n, convergence_time,
                                config=config, corrector=corrector, env=env)
     h = 1.0 / CONTROL_RATE
+    period_ns = int(round(1e9 / CONTROL_RATE))
     steps = int(round(duration * CONTROL_RATE))
     rec = {k: np.zeros((steps, n)) for k in ('angle', 'hall', 'phase', 'amplitude', 'offset',
                                              'frequency', 'voltage')}
@@ -97,10 +98,10 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
     for k in range(steps):
         t = k * h
         if pending and t + 1e-9 >= pending[0][0]:
-            stack.set_command(t, pending.pop(0)[1])
+            stack.set_command(pending.pop(0)[1])
         hall = sim.read_sensors().joint_angles
         lost = {j for t0, d, js in outages if t0 <= t < t0 + d for j in js}
-        step = stack.control(t, [None if j in lost else hall[j] for j in range(n)], h)
+        step = stack.control(k * period_ns, [None if j in lost else hall[j] for j in range(n)])
         step.volts[list(lost)] = 0.0
         refs = step.refs
         for i, out in enumerate(step.outputs):
@@ -114,7 +115,6 @@ def run_motion(commands: Sequence[Tuple[float, GaitCommand]], duration: float,
         rec['frequency'][k] = [r.frequency_hz for r in refs]
         rec['voltage'][k] = step.volts
         sim.step_command(h, step.volts, refs[0].drive_mode, COMMAND_DELAY_S)
-        stack.advance(h)
     return Trace(t_arr, rec['angle'], rec['hall'], rec['phase'], rec['amplitude'],
                  rec['offset'], rec['frequency'], rec['voltage'], corr,
                  time.perf_counter() - wall)

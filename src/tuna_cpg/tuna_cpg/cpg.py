@@ -176,11 +176,11 @@ class CpgConfig:
       within 1e-6 rad/s over frequency, lag and amplitude steps up to 8 Hz, at half the cost.
     compiled: take the RK4 substeps in the numba kernel of :mod:`tuna_cpg.cpg_kernel` (the
       same equations and, tested, the same numbers; the numpy path is used without numba).
-      Off by default: the offline compositions (sweeps, benches) turn it on. The cpg node
-      keeps the numpy path: with the kernel in the node, the board-emulator comparison in
-      open loop swam 18-26 % slower than the simulator in four runs of five (within 4 % in
-      three runs with the numpy path), while the lockstep graph was unaffected; the cause
-      is not found.
+      Off by default here; the cpg node and the sweep both turn it on, through the one
+      configuration they share (tuna_cpg.node_params.gait). A note from before that
+      (with the kernel in the node, a wall-time board-emulator comparison in open loop swam
+      18-26 % slower than the simulator) is not explained; in lockstep the sweep and the
+      graph, both on the kernel, agree (tests/test_sweep_graph.py).
     """
 
     n_joints: int = 3

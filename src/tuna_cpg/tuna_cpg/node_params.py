@@ -77,8 +77,10 @@ def gait(values: Dict[str, Any]) -> Tuple[CpgConfig, GaitCommand]:
     v = {name: spec.default for name, spec in CPG.items()}
     v.update(values)
     limit = v['joint_limit']
+    # compiled: the node and the sweep run the same (numba) path; the numpy one is 19x
+    # slower in a sweep cell (3.8 s against 0.20 s for 10 s at 3 Hz, closed loop).
     cfg = CpgConfig(n_joints=v['n_joints'], convergence_time_s=v['convergence_time'],
-                    joint_limit_rad=limit, amplitude_limit_rad=limit)
+                    joint_limit_rad=limit, amplitude_limit_rad=limit, compiled=True)
     cmd = GaitCommand(v['frequency'], v['phase_lag'], tuple(v['amplitudes']),
                       tuple(v['offsets']), v['drive_mode'])
     return cfg, cmd

@@ -92,10 +92,9 @@ def test_paper_controllers_run_on_the_servo_alone_inside_a_10_s_trial() -> None:
             return JointControllerConfig(mode=mode, estimator='paper', swing_loop='joint')
         stack = ControlStack.build(cmd, mode, 'paper', config=config, corrector=None)
         sim = FishSimulator(FishParams(), joints='em', seed=0, dt=0.002)
-        for _ in range(1000):
-            step = stack.control(sim.t, sim.sensors.hall(sim.joint_angles()), 0.01)
+        for k in range(1000):
+            step = stack.control(k * 10_000_000, sim.sensors.hall(sim.joint_angles()))
             sim.step_command(0.01, step.volts, step.drive_mode, COMMAND_DELAY_S)
-            stack.advance(0.01)
         angles.append(sim.joint_angles().copy())
     assert np.array_equal(angles[0], angles[1])
 

@@ -125,11 +125,10 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
             energy[k] = 0.0
     else:
         stack = _em_stack(cfg, frequency_hz, lag, n)
+        period_ns = int(round(1e9 / cfg.control_rate))
         for k in range(steps):
-            now = sim.t
-            step = stack.control(now, sim.sensors.hall(sim.joint_angles()), period)
+            step = stack.control(k * period_ns, sim.sensors.hall(sim.joint_angles()))
             sim.step_command(period, step.volts, step.drive_mode, COMMAND_DELAY_S)
-            stack.advance(period)
             t[k] = sim.t
             obs[k] = sim.observe()
             theta[k] = sim.joint_angles()
