@@ -184,3 +184,31 @@ def test_a_v1_board_is_refused_in_one_line(tmp_path):
                      f'v{p.VERSION}: refused, no coil command sent (the board needs protocol '
                      f'v{p.VERSION} firmware; docs/protocol.md)'], out
     assert frames and {f.msg_id for f in frames} == {p.MSG_HELLO}
+
+
+@pytest.mark.parametrize('board, bridge_timing', [('lockstep', 'realtime'),
+                                                  ('realtime', 'lockstep')])
+def test_a_board_of_the_other_timing_is_refused_in_one_line(tmp_path, board, bridge_timing):
+    """The emulator in lockstep and a bridge on real time, or the other way round: the
+    CONFIG_ACK's timing flag is not the bridge's, so it prints one line and exits with 2."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    link = str(tmp_path / 'tty')
+    emu = subprocess.Popen([sys.executable, '-m', 'tuna_sim.emulator', '--link', link,
+                            '--timing', board], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.STDOUT)
+    try:
+        _wait(lambda: os.path.exists(link + '.ctl'), 30, what='the emulator')
+        bridge = subprocess.run(
+            [sys.executable, '-m', 'tuna_joint_control.hbridge_node', '--ros-args',
+             '-r', '__ns:=/tuna', '-p', f'port:={link}', '-p', f'timing:={bridge_timing}'],
+            env=env, capture_output=True, text=True, timeout=60)
+        st = control(link + '.ctl', 'status')
+    finally:
+        emu.terminate()
+        emu.wait(timeout=10)
+    out = bridge.stdout + bridge.stderr
+    assert bridge.returncode == 2, out
+    lines = [line for line in out.splitlines() if line.startswith('error: ')]
+    mine = 'in lockstep' if bridge_timing == 'lockstep' else 'on real time'
+    assert len(lines) == 1 and f'this bridge {mine}: refused' in lines[0], out
+    assert st['steps'] == 0 and st['timing'] == board   # board time never moved by a STEP

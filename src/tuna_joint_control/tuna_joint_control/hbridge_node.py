@@ -2,21 +2,34 @@
 
 It publishes and subscribes what the simulator does (joint_states, imu, odom when the board
 reports ground truth; joint<i>/coil_command), so the rest of the graph cannot tell them apart.
-The board owns time: every sample is stamped with the board clock mapped to host (ROS wall)
-time by protocol.ClockMap. Protocol: docs/protocol.md (tuna_joint_control.protocol).
+The board owns time. Protocol: docs/protocol.md (tuna_joint_control.protocol). Timing
+(parameter ``timing``):
+
+- realtime (the fish): every sample is stamped with the board clock mapped to host (ROS wall)
+  time by protocol.ClockMap; each coil command goes out as it comes.
+- lockstep (a board on simulated time: ``tuna emulator --timing lockstep``): the bridge
+  publishes /clock from board time and stamps each step (/clock, joint_states, imu, odom) with
+  the board time exactly, once, when the step is complete; it gathers the joints' coil
+  commands stamped with that time into one STEP answer (hbridge.Lockstep), and sends that
+  frame again when the board repeats the step. The steps are published from the start
+  service ``hbridge/start`` on (or at once with autostart), which succeeds once DDS has
+  matched the graph (tuna_common.start_gate); from ``duration`` of board time on nothing is
+  answered. Like the simulator in lockstep, the run is deterministic.
 
 Handshake (hbridge.Handshake): on each connection HELLO until the board answers, then CONFIG
 until it is acknowledged; nothing but HELLO goes out, and no telemetry is published, before the
 board has answered. A board that speaks protocol v1 is refused: the node prints one line
-(``error: PORT: the board speaks serial protocol v1, ...``) and exits with code 2.
+(``error: PORT: the board speaks serial protocol v1, ...``) and exits with code 2; so is a
+board whose timing the CONFIG_ACK says is not this node's.
 
 Threads: a reader thread owns the port (open, read, parse, publish, reconnect with backoff);
 coil commands and timers run in the executor and write under a lock.
 
 Safety: coils are enabled only while fresh coil commands with enable arrive; a joint without a
-command for command_timeout (wall time) is commanded 0 V and disabled; voltages beyond
-max_voltage are limited and NaN/inf refused (both counted); the board's own watchdog cuts the
-coils if this node goes silent for board_watchdog.
+command for command_timeout (wall time; in lockstep board time, where every answer is fresh)
+is commanded 0 V and disabled; voltages beyond max_voltage are limited and NaN/inf refused
+(both counted); the board's own watchdog cuts the coils if this node goes silent for
+board_watchdog (of board time).
 """
 
 import math
@@ -31,19 +44,24 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 import serial
+from std_srvs.srv import Trigger
 from tuna_common import names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
 from tuna_common.params import declare
+from tuna_common.start_gate import StartGate
 from tuna_msgs.msg import CoilCommand
 
 from . import protocol as p
-from .hbridge import Calibration, CommandGuard, Handshake, PeerRefused, telemetry_problem
+from .hbridge import (Calibration, CommandGuard, DEFAULT_TIMING, Handshake, Lockstep,
+                      PeerRefused, telemetry_problem, TIMINGS)
 
 HEARTBEAT_PERIOD_S = 0.1
 CONFIG_RETRY_S = 0.5
+STALL_REPORT_S = 2.0   # lockstep: a step unanswered this long (wall time) is reported
 
 
 class HBridgeNode(Node):
@@ -94,6 +112,16 @@ class HBridgeNode(Node):
                             unit='rad/s', read_only=True)
         accel_bias = declare(self, 'accel_bias', [0.0, 0.0, 0.0],
                              'accelerometer bias x, y, z', unit='m/s^2', read_only=True)
+        self.timing = declare(self, 'timing', DEFAULT_TIMING,
+                              'realtime (the fish: wall time, board stamps) or lockstep (a '
+                              'board on simulated time: /clock from it, one answer per step)',
+                              choices=TIMINGS, read_only=True)
+        duration = declare(self, 'duration', 0.0,
+                           'lockstep: board time from which no step is answered; 0: never',
+                           0.0, 1e6, unit='s', read_only=True)
+        autostart = declare(self, 'autostart', True,
+                            'lockstep: publish the steps at once (else from hbridge/start)',
+                            read_only=True)
         if self.backoff_max < self.backoff_min:
             raise InvalidParameterValueException('reconnect_max', self.backoff_max,
                                                  'must not be below reconnect_min')
@@ -102,18 +130,30 @@ class HBridgeNode(Node):
         problems = self.cal.problems()
         if problems:
             raise ValueError('calibration refused: ' + '; '.join(problems))
+        lockstep = self.timing == 'lockstep'
         self.config = p.Config(int(rate), int(round(wd * 1000)), vmax, imax,
-                               bool(self.want_truth))
+                               bool(self.want_truth), lockstep)
         self.guard = CommandGuard(vmax, self.cmd_timeout)
+        # Lockstep: the steps of the board's time and their answers (None on real time).
+        self.steps = Lockstep(self.guard, bool(self.want_truth), int(round(duration * 1e9)),
+                              bool(autostart)) if lockstep else None
         self.names = [names.joint_name(i) for i in range(1, self.n + 1)]
 
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.STREAM) \
+            if lockstep else None
         self.js_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
         self.imu_pub = self.create_publisher(Imu, names.IMU, qos.STREAM)
         self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
-        for i in range(1, self.n + 1):
-            self.create_subscription(CoilCommand, names.coil_command(i),
-                                     lambda m, j=i: self._on_command(j, m), qos.STREAM)
+        subs = [self.create_subscription(CoilCommand, names.coil_command(i),
+                                         lambda m, j=i: self._on_command(j, m), qos.STREAM)
+                for i in range(1, self.n + 1)]
+        if lockstep:
+            self.start_gate = StartGate(self, {
+                'clock': self.clock_pub, 'joint_states': self.js_pub, 'imu': self.imu_pub,
+                'odom': self.odom_pub}, subs, 'hbridge/start')
+            self.create_service(Trigger, 'hbridge/start', self._on_start)
+        self._step_wall = 0.0
 
         self.parser = p.FrameParser()
         self.seq = p.Sequencer()
@@ -148,9 +188,29 @@ class HBridgeNode(Node):
 
     # ------------------------------------------------------------------ commands (executor)
     def _on_command(self, joint: int, msg: CoilCommand) -> None:
+        if self.steps is not None:
+            self._on_step_command(joint, msg)
+            return
         now = time.monotonic()
         event = self.guard.update(joint, float(msg.voltage), bool(msg.enable),
                                   int(msg.drive_mode), now)
+        self._report(joint, msg, event)
+        self._send_command(now)
+
+    def _on_step_command(self, joint: int, msg: CoilCommand) -> None:
+        """Lockstep: the commands of the waiting step, gathered into its STEP answer."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self.lock:
+            step, event = self.steps.command(joint, stamp, float(msg.voltage),
+                                             bool(msg.enable), int(msg.drive_mode))
+        self._report(joint, msg, event)
+        if step is not None:
+            frame = self.seq.frame(step)
+            with self.lock:
+                self.steps.sent(frame)
+            self._write(frame, step=True)
+
+    def _report(self, joint: int, msg: CoilCommand, event: Optional[str]) -> None:
         if event == 'rejected':
             self.get_logger().warn(f'joint {joint}: refused coil command {msg.voltage} V '
                                    f'(drive mode {msg.drive_mode}): coil off',
@@ -158,7 +218,25 @@ class HBridgeNode(Node):
         elif event == 'limited':
             self.get_logger().warn(f'joint {joint}: {msg.voltage:.2f} V limited to '
                                    f'{self.guard.max_voltage} V', throttle_duration_sec=2.0)
-        self._send_command(now)
+
+    def _on_start(self, request, response):
+        """hbridge/start (lockstep): publish the steps from now on, once the graph matched."""
+        response.success = False
+        if self.steps.started:
+            response.message = 'already started'
+            return response
+        waiting = self.start_gate.unmatched()
+        if waiting:
+            response.message = 'not yet matched: ' + ', '.join(waiting)
+            return response
+        with self.lock:
+            step = self.steps.start()
+        if step is not None:
+            self._publish_step(step)
+        response.success = True
+        response.message = 'started (lockstep)'
+        self.get_logger().info('lockstep run started')
+        return response
 
     def _send_command(self, now: float) -> None:
         self._write(self.seq.frame(self.guard.output(now)))
@@ -172,7 +250,9 @@ class HBridgeNode(Node):
             hs = self.handshake.due(now) if self.connected else None
         if hs is not None:
             self._write(self.seq.frame(hs), handshake=True)
-        if self.guard.check_timeouts(now):
+        if self.steps is not None:
+            self._report_stall(now)
+        elif self.guard.check_timeouts(now):
             self.get_logger().warn(f'no coil command for {self.cmd_timeout} s: coils off')
             self._send_command(now)
         elif not self.guard.any_enabled(now) and now - self._last_idle_tx > HEARTBEAT_PERIOD_S:
@@ -180,15 +260,31 @@ class HBridgeNode(Node):
             self._send_command(now)   # keep saying "off" (a lost frame must not matter)
         if now - self._last_hb > HEARTBEAT_PERIOD_S:
             self._last_hb = now
+            with self.lock:   # the guard's times: board times in lockstep
+                t = now if self.steps is None else (
+                    self.steps.current.t_ns * 1e-9 if self.steps.current else 0.0)
+                driving = self.guard.any_enabled(t)
             self._write(self.seq.frame(p.Heartbeat(int(now * 1e6) & 0xFFFFFFFF,
-                                                   1 if self.guard.any_enabled(now) else 0)))
+                                                   1 if driving else 0)))
 
-    def _write(self, data: bytes, handshake: bool = False) -> None:
-        """Write a frame; before the board has answered the handshake only HELLO/CONFIG."""
+    def _report_stall(self, now: float) -> None:
+        with self.lock:
+            missing = self.steps.missing()
+            t_ns = self.steps.current.t_ns if self.steps.current else 0
+        if missing and now - self._step_wall > STALL_REPORT_S:
+            self.get_logger().warn(
+                f'step t = {t_ns / 1e9} s unanswered for {now - self._step_wall:.1f} s: '
+                f'waiting for {", ".join(self.names[j - 1] for j in missing)}',
+                throttle_duration_sec=5.0)
+
+    def _write(self, data: bytes, handshake: bool = False, step: bool = False) -> None:
+        """Write a frame; before the board has answered the handshake only HELLO/CONFIG, and
+        a STEP only once the board has acknowledged the configuration (its timing)."""
         with self.lock:
             ser = self.ser
             if ser is None or not self.connected or not (
-                    handshake or self.handshake.established):
+                    handshake or self.handshake.established) or (
+                    step and self.handshake.state != 'ready'):
                 return
             try:
                 ser.write(data)
@@ -285,6 +381,9 @@ class HBridgeNode(Node):
         elif event == 'configured':
             self.board_config = msg
             self.get_logger().info(f'board configured: {msg}')
+            if self.steps is not None:
+                with self.lock:   # a step is complete with ground truth if the board sends it
+                    self.steps.truth = msg.ground_truth
         if not self.handshake.established:
             return   # before the board has answered (or once it is refused): nothing taken
         if isinstance(msg, p.Telemetry):
@@ -295,23 +394,44 @@ class HBridgeNode(Node):
             self.board_status = msg.status
             self.last_telemetry = time.monotonic()
             self.telemetry_count += 1
-            self._publish_telemetry(msg, self.clock_map.update(msg.t_us, host))
-        elif isinstance(msg, p.GroundTruth):
+            if self.steps is None:
+                self._publish_telemetry(msg, self._stamp(self.clock_map.update(msg.t_us, host)))
+        elif isinstance(msg, p.GroundTruth) and self.steps is None:
             stamp = self.clock_map.to_host(msg.t_us)
             if self.want_truth and stamp is not None:
-                self._publish_truth(msg, stamp)
+                self._publish_truth(msg, self._stamp(stamp))
         elif isinstance(msg, p.ErrorReport):
             key = p.ERROR_NAMES.get(msg.code, f'code_{msg.code}')
             self.board_errors[key] = self.board_errors.get(key, 0) + 1
             if msg.code in (p.ERR_WATCHDOG, p.ERR_OVERCURRENT, p.ERR_CONFIG_REJECTED):
                 self.get_logger().warn(f'board reports {key}', throttle_duration_sec=1.0)
+        if self.steps is not None and isinstance(msg, (p.Telemetry, p.GroundTruth)):
+            with self.lock:
+                kind, what = self.steps.take(msg)
+            if kind == 'step':
+                self._publish_step(what)
+            elif kind == 'resend':
+                self._write(what, step=True)   # the board waits: its answer again
 
     @staticmethod
     def _stamp(t: float):
         return Time(nanoseconds=int(round(t * 1e9))).to_msg()
 
-    def _publish_telemetry(self, t: p.Telemetry, stamp_s: float) -> None:
-        stamp = self._stamp(stamp_s)
+    def _publish_step(self, step) -> None:
+        """Lockstep: /clock, joint states, IMU and odometry of one board time, its stamp."""
+        stamp = Time(nanoseconds=step.t_ns).to_msg()
+        c = Clock()
+        c.clock = stamp
+        self.clock_pub.publish(c)
+        self._publish_telemetry(step.telemetry, stamp)
+        if step.truth is not None:
+            self._publish_truth(step.truth, stamp)
+        self._step_wall = time.monotonic()
+        if self.steps.finished:
+            self.get_logger().info(f'reached the end of the run at t = {step.t_ns / 1e9} s: '
+                                   'no more answers')
+
+    def _publish_telemetry(self, t: p.Telemetry, stamp) -> None:
         js = JointState()
         js.header.stamp = stamp
         js.name = self.names
@@ -329,9 +449,9 @@ class HBridgeNode(Node):
         imu.linear_acceleration.z = az
         self.imu_pub.publish(imu)
 
-    def _publish_truth(self, g: p.GroundTruth, stamp_s: float) -> None:
+    def _publish_truth(self, g: p.GroundTruth, stamp) -> None:
         od = Odometry()
-        od.header.stamp = self._stamp(stamp_s)
+        od.header.stamp = stamp
         od.header.frame_id = self.prefix + names.FRAME_ODOM
         od.child_frame_id = self.prefix + names.FRAME_BASE
         x, y, psi = g.pose
@@ -362,7 +482,18 @@ class HBridgeNode(Node):
                     commands_limited=self.guard.counters.limited,
                     command_timeouts=self.guard.counters.timeouts,
                     frames_out=self.commands_sent, board_status=self.board_status,
+                    timing=self.timing, **self._lockstep_stats(),
                     **{f'board_{k}': v for k, v in self.board_errors.items()})
+
+    def _lockstep_stats(self) -> dict:
+        if self.steps is None:
+            return {}
+        c = self.steps.counters
+        cur = self.steps.current
+        return dict(steps=c.steps, step_repeats=c.repeats, answers=c.answers,
+                    answer_resends=c.answer_resends, late_commands=c.late_commands,
+                    stale_steps=c.stale_steps, started=self.steps.started,
+                    board_time_s=cur.t_ns / 1e9 if cur else 0.0)
 
     def _publish_status(self) -> None:
         st_vals = self.link_stats()
@@ -376,6 +507,8 @@ class HBridgeNode(Node):
             level, text = DiagnosticStatus.ERROR, f'disconnected: {self.last_error}'
         elif not self.handshake.established:
             level, text = DiagnosticStatus.ERROR, 'no HELLO from the board yet (handshake)'
+        elif self.steps is not None and self.handshake.state != 'ready':
+            level, text = DiagnosticStatus.ERROR, 'no CONFIG_ACK from the board yet (handshake)'
         elif not fresh:
             level, text = DiagnosticStatus.ERROR, 'no telemetry'
         elif errors > self._prev_errors or self.board_status & p.STATUS_WATCHDOG:
@@ -384,8 +517,12 @@ class HBridgeNode(Node):
         else:
             level, text = DiagnosticStatus.OK, 'link up'
         self._prev_errors = errors
+        if self.steps is not None and self.steps.current is not None:
+            stamp = Time(nanoseconds=self.steps.current.t_ns).to_msg()   # board time
+        else:
+            stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(status_array(
-            self.get_clock().now().to_msg(),
+            stamp,
             f'{self.get_namespace().rstrip("/")}/{self.get_name()}', text, st_vals,
             level=level, hardware_id=self.port))
 

@@ -42,7 +42,8 @@ from std_srvs.srv import Trigger
 from tuna_common import names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
-from tuna_common.params import declare, declare_spec
+from tuna_common.params import declare_spec
+from tuna_common.start_gate import StartGate
 from tuna_msgs.msg import CoilCommand, JointReference
 
 from .node_params import problems as sim_problems, SIM
@@ -96,22 +97,6 @@ class SimNode(Node):
         self.odom_pub = self.create_publisher(Odometry, names.ODOM, qos.STREAM)
         self.fin_pub = (self.create_publisher(JointState, names.FIN_STATE, qos.STREAM)
                         if fin_joint == 'passive' else None)
-        # The subscriptions each output must have matched before a start: this node's graph
-        # view can lag the peers' (a reader the graph does not list yet is not waited for).
-        self.min_subscribers = {
-            pub: declare(self, f'start_subscribers_{key}', 0,
-                         f'subscriptions {key} must have matched before sim/start succeeds '
-                         '(the launcher sets the graph it starts)', 0, 64, read_only=True)
-            for key, pub in (('clock', self.clock_pub), ('joint_states', self.js_pub),
-                             ('imu', self.imu_pub), ('odom', self.odom_pub))}
-        # Likewise the joint inputs' readers: a coil command sent before this reader matched is
-        # lost to it, and step 0 then waits for a resend (a CI run: the recorder had all three
-        # step-0 commands, the simulator none).
-        self.min_input_publishers = declare(
-            self, 'start_publishers_inputs', 0,
-            'publishers each joint input (coil command, or reference with ideal joints) must '
-            'have matched before sim/start succeeds (the launcher sets 1)', 0, 64,
-            read_only=True)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.STATUS)
         self.input_subs = []
         for i in range(1, self.n + 1):
@@ -123,6 +108,13 @@ class SimNode(Node):
                 self.input_subs.append(self.create_subscription(
                     CoilCommand, names.coil_command(i),
                     lambda m, j=i: self._on_input(j, m), qos.STREAM))
+        # What must have matched before a start: each output the subscribers of the graph (this
+        # node's graph view can lag the peers'), each joint input its publisher (a coil
+        # command sent before this reader matched is lost to it: a CI run's recorder had all
+        # three step-0 commands, the simulator none).
+        self.start_gate = StartGate(self, {
+            'clock': self.clock_pub, 'joint_states': self.js_pub, 'imu': self.imu_pub,
+            'odom': self.odom_pub}, self.input_subs, 'sim/start')
         self.create_service(Trigger, 'sim/start', self._on_start)
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         if self.timing == 'realtime':
@@ -135,29 +127,12 @@ class SimNode(Node):
             self._start()
 
     # ------------------------------------------------------------------ control of the run
-    def _unmatched(self) -> List[str]:
-        """Endpoints of this node that DDS has not yet matched with every peer in the graph.
-
-        The graph (discovery) can list a subscriber before the writer has matched it; a
-        sample published then is lost, so the run starts only when both views agree.
-        """
-        out = []
-        for pub, least in self.min_subscribers.items():
-            need = max(least, self.count_subscribers(pub.topic_name))
-            if pub.get_subscription_count() < need:
-                out.append(pub.topic_name)
-        for sub in self.input_subs:
-            need = max(self.min_input_publishers, self.count_publishers(sub.topic_name))
-            if sub.get_publisher_count() < need:
-                out.append(sub.topic_name)
-        return out
-
     def _on_start(self, request, response):
         if self.running or self.finished:
             response.success = False
             response.message = 'already started'
             return response
-        waiting = self._unmatched()
+        waiting = self.start_gate.unmatched()
         if waiting:
             response.success = False
             response.message = 'not yet matched: ' + ', '.join(waiting)
