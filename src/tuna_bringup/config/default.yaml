@@ -10,6 +10,7 @@ namespace: /tuna
 domain_id: null       # ROS_DOMAIN_ID of the run; null: the environment's (or 0)
 backend: sim          # sim | hbridge
 port: /dev/ttyUSB0    # serial device of the hbridge backend
+board_timing: realtime  # hbridge backend: realtime (the fish) | lockstep (tuna emulator --timing lockstep)
 
 gait:                 # the paper's Fig. 17 gait
   frequency: 3.0      # Hz

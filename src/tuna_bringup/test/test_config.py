@@ -35,6 +35,30 @@ def test_refusals(over, needle):
     assert needle in str(err.value)
 
 
+def test_timing_flag_sets_the_timing_of_either_backend():
+    from tuna_bringup import cli, launcher
+    a = cli.build_parser().parse_args(['run', '--backend', 'hbridge', '--timing', 'lockstep'])
+    cfg = config.load_config(None, cli._run_overrides(a))
+    assert cfg['board_timing'] == cfg['sim']['timing'] == 'lockstep'
+    nodes = {n.name: n.params for n in launcher.graph_nodes(cfg, '/tmp/x.mcap')}
+    # A lockstep board: the graph on its /clock, the controllers pair exact, the bridge
+    # starts on hbridge/start once matched and stops answering at the run's end.
+    assert nodes['hbridge']['timing'] == 'lockstep' and nodes['cpg']['use_sim_time']
+    assert nodes['joint1_controller']['pairing'] == 'exact' and nodes['state_publisher'][
+        'odometry']
+    assert nodes['hbridge']['autostart'] is False and nodes['hbridge']['duration'] == 10.0
+    assert nodes['hbridge']['start_subscribers_clock'] == 6
+    assert launcher.expected_graph(cfg)['/clock'][0] == {'hbridge'}
+    # The board's default is real time, whatever the simulator's.
+    cfg = config.load_config(None, {'backend': 'hbridge'})
+    nodes = {n.name: n.params for n in launcher.graph_nodes(cfg, '/tmp/x.mcap')}
+    assert nodes['hbridge']['timing'] == 'realtime' and not nodes['cpg']['use_sim_time']
+    assert 'autostart' not in nodes['hbridge'] and '/clock' not in launcher.expected_graph(cfg)
+    assert nodes['joint1_controller']['pairing'] == 'latest'
+    with pytest.raises(ValueError, match='board_timing must be one of'):
+        config.load_config(None, {'board_timing': 'fast'})
+
+
 def test_duration_zero_runs_until_stopped():
     from tuna_bringup import launcher
     cfg = config.load_config(None, {'duration': 0.0})
@@ -251,12 +275,14 @@ def _owners():
     from tuna_common import constants, names
     from tuna_cpg.cpg import CpgConfig
     from tuna_joint_control.controller import JointControllerConfig
+    from tuna_joint_control.hbridge import DEFAULT_TIMING
     from tuna_sim.params import BodyParams, COMMAND_DELAY_S, EMJointParams
     from tuna_sim.sweep import SweepConfig
     t = _tables()
     sim, cpg, ctl = t['sim'], t['cpg'], t['joint_controller']
     return {
         'seed': [sim['seed'].default],
+        'board_timing': [DEFAULT_TIMING],   # the bridge's timing parameter
         'namespace': [names.DEFAULT_NAMESPACE],
         'gait.frequency': [constants.FIG17_FREQUENCY_HZ, cpg['frequency'].default],
         'gait.phase_lag_pi': [constants.FIG17_PHASE_LAG_PI,

@@ -35,6 +35,8 @@ def _run_overrides(a: argparse.Namespace) -> Dict[str, Any]:
         v = getattr(a, attr)
         if v is not None:
             o['sim'][key] = v
+    if a.timing is not None:
+        o['board_timing'] = a.timing   # --timing is the timing of whichever backend runs
     if a.controller_mode is not None:
         o['controller']['mode'] = a.controller_mode
     if a.estimator is not None:
@@ -228,7 +230,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--bus-voltage', type=float,
                    help='H-bridge supply, V (default {:g}; {:g} to {:g})'.format(
                        ds['bus_voltage'], *constants.BUS_VOLTAGE_RANGE_V))
-    r.add_argument('--timing', choices=config_mod.TIMINGS)
+    r.add_argument('--timing', choices=config_mod.TIMINGS,
+                   help="the simulator's (sim.timing, default lockstep), or with --backend "
+                        "hbridge the board's (board_timing, default realtime; lockstep needs "
+                        'tuna emulator --timing lockstep)')
     r.add_argument('--controller-mode', choices=config_mod.CONTROL_MODES)
     r.add_argument('--estimator', choices=config_mod.ESTIMATORS)
     r.add_argument('--heading', type=float, metavar='RAD',

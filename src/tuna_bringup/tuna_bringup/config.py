@@ -16,6 +16,7 @@ from tuna_common import constants
 from tuna_cpg import node_params as cpg_params, schedule as schedule_mod
 from tuna_description import node_params as state_publisher_params
 from tuna_joint_control import node_params as controller_params
+from tuna_joint_control.hbridge import TIMINGS as BOARD_TIMINGS
 from tuna_joint_control.protocol import N_JOINTS as BOARD_JOINTS
 from tuna_sim import node_params as sim_params
 import yaml
@@ -156,6 +157,7 @@ def validate(cfg: Dict[str, Any]) -> List[str]:
     if not isinstance(cfg.get('port'), str):
         p.append(f'port must be a device path (got {cfg.get("port")!r})')
         bad.append('port')
+    choice('board_timing', cfg.get('board_timing'), BOARD_TIMINGS)
 
     # The types the nodes' parameters are built from; their ranges are the nodes' (below).
     g, s, c, cp = cfg['gait'], cfg['sim'], cfg['controller'], cfg['cpg']

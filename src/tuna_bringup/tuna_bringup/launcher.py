@@ -85,12 +85,22 @@ CONFIG_SOURCE = {
 }
 
 
+def board_lockstep(cfg: Dict) -> bool:
+    """The board backend on a lockstep board (the emulator's --timing lockstep)."""
+    return cfg['backend'] == 'hbridge' and cfg.get('board_timing') == 'lockstep'
+
+
+def simulated_time(cfg: Dict) -> bool:
+    """The graph runs on /clock: from the simulator, or from a lockstep board's time. With the
+    fish's board (real time) it runs on wall time, the board's stamps mapped to it."""
+    return cfg['backend'] == 'sim' or board_lockstep(cfg)
+
+
 def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
     """The processes of a run and their parameters."""
     n = config_mod.n_joints(cfg)
     g, s, c = cfg['gait'], cfg['sim'], cfg['controller']
-    # With the board (hbridge) the graph runs on wall time: the board owns time, no /clock.
-    sim_time = {'use_sim_time': cfg['backend'] == 'sim'}
+    sim_time = {'use_sim_time': simulated_time(cfg)}
     gait = {'frequency': float(g['frequency']), 'phase_lag': float(g['phase_lag_pi']) * math.pi,
             'amplitudes': [float(a) for a in g['amplitudes']],
             'offsets': [float(o) for o in g['offsets']], 'drive_mode': g['drive_mode']}
@@ -108,13 +118,21 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
             **{f'start_subscribers_{SIM_OUTPUTS[k]}': len(subs) for k, (_, subs)
                in expected_graph(cfg).items() if k in SIM_OUTPUTS}}))
     else:
+        lockstep = {'duration': float(cfg['duration']), 'autostart': False,
+                    'start_publishers_inputs': 1,
+                    **{f'start_subscribers_{SIM_OUTPUTS[k]}': len(subs) for k, (_, subs)
+                       in expected_graph(cfg).items() if k in SIM_OUTPUTS}
+                    } if board_lockstep(cfg) else {}
         nodes.append(NodeSpec('hbridge', 'tuna_joint_control', 'hbridge_bridge', {
             'n_joints': n, 'port': str(cfg['port']), 'frame_prefix': prefix,
             'telemetry_rate': int(round(float(s['control_rate']))),
-            'max_voltage': min(float(s['bus_voltage']), 32.767)}))
+            'max_voltage': min(float(s['bus_voltage']), 32.767),
+            'timing': cfg.get('board_timing', 'realtime'), **lockstep}))
+    # Odometry with every joint state: from the simulator, or the lockstep board (the
+    # emulator, whose ground truth completes each step).
     nodes.append(NodeSpec('state_publisher', 'tuna_description', 'state_publisher', dict(
         sim_time, n_joints=n, fin_joint=s.get('fin_joint', 'rigid'),
-        frame_prefix=prefix, odometry=cfg['backend'] == 'sim')))
+        frame_prefix=prefix, odometry=simulated_time(cfg))))
     nodes.append(NodeSpec('cpg', 'tuna_cpg', 'cpg', dict(
         sim_time, n_joints=n, rate=float(s['control_rate']),
         convergence_time=float(cfg['cpg']['convergence_time']),
@@ -126,7 +144,7 @@ def graph_nodes(cfg: Dict, mcap_path: str) -> List[NodeSpec]:
         nodes.append(NodeSpec(f'joint{i}_controller', 'tuna_joint_control', 'joint_controller',
                               dict(sim_time, joint_index=i, mode=c['mode'],
                                    estimator=c['estimator'],
-                                   pairing='exact' if cfg['backend'] == 'sim' else 'latest',
+                                   pairing='exact' if simulated_time(cfg) else 'latest',
                                    bus_voltage=float(s['bus_voltage']))))
     nodes.append(NodeSpec('recorder', 'tuna_bringup', 'recorder',
                           dict(sim_time, output=mcap_path)))
@@ -170,8 +188,8 @@ def expected_graph(cfg: Dict) -> Dict[str, Tuple[set, set]]:
     }
     if cfg['sim'].get('fin_joint', 'rigid') == 'passive' and not hb:
         g['fin_state'] = ({'sim'}, rec | sp)
-    if not hb:
-        g['/clock'] = ({'sim'}, {'cpg'} | ctrls | rec | {'launcher'})
+    if simulated_time(cfg):
+        g['/clock'] = (src, {'cpg'} | ctrls | rec | {'launcher'})
     for i in range(1, n + 1):
         g[f'joint{i}/reference'] = ({'cpg'}, {f'joint{i}_controller'} | rec
                                     | ({'sim'} if ideal else set()))
@@ -352,9 +370,12 @@ class Run:
                 self._wait_until_ready(node, rclpy, client)
             if self.cfg['backend'] == 'hbridge':
                 self._wait_for_link(node, rclpy)
-            else:
+                # A lockstep board: the bridge publishes its steps from hbridge/start on.
+                start = node.create_client(Trigger, 'hbridge/start') \
+                    if board_lockstep(self.cfg) else None
+            if start is not None:
                 if not start.wait_for_service(timeout_sec=10.0):
-                    raise RunFailed('the simulator offers no start service')
+                    raise RunFailed(f'the {start.srv_name} service is not offered')
                 # The simulator starts once DDS has matched all its endpoints; until then it
                 # answers with what it still waits for.
                 deadline = time.monotonic() + 20.0
@@ -365,7 +386,7 @@ class Run:
                         break
                     why = fut.result().message if fut.done() else 'no answer'
                     if time.monotonic() > deadline or not why.startswith('not yet matched'):
-                        raise RunFailed('the simulator refused to start: ' + why)
+                        raise RunFailed(f'{start.srv_name} refused to start: ' + why)
                     self.check_processes()
                     time.sleep(0.05)
             self.started = True
@@ -450,8 +471,9 @@ class Run:
             time.sleep(0.01)
         told = sorted(i for i, f in futures.items()
                       if f.done() and f.result().results and f.result().results[0].successful)
-        # A lockstep simulator that reached the run's end steps no more, so no command comes.
-        stepping = self.cfg['backend'] == 'hbridge' or self.ended != 'duration'
+        # A lockstep run (simulator or board) that reached its end steps no more, so no
+        # command comes.
+        stepping = not simulated_time(self.cfg) or self.ended != 'duration'
         while stepping and time.monotonic() < deadline and not off >= set(told):
             time.sleep(0.01)
         missing = [i for i in range(1, n + 1) if i not in told]
@@ -536,8 +558,8 @@ class Run:
         period = 1.0 / float(self.cfg['sim']['control_rate'])
         last_print = 0.0
         tty = self.status and sys.stderr.isatty()
-        # With the board there is no /clock: the run lasts `duration` of wall time from here.
-        wall0 = time.monotonic() if self.cfg['backend'] == 'hbridge' else None
+        # With the fish's board there is no /clock: the run lasts `duration` of wall time.
+        wall0 = None if simulated_time(self.cfg) else time.monotonic()
         last_progress = (time.monotonic(), self.sim_time)
         open_ended = duration <= 0.0
         while open_ended or self.sim_time < duration - 0.5 * period:
