@@ -1,12 +1,25 @@
 """The whole graph with --backend hbridge against the board emulator through a pty.
 
-Same swimming as with --backend sim (joint amplitudes and speed within 5 %), and link faults:
-1 % corrupted bytes plus an unplug/replug during the run.
+Lockstep (`tuna emulator --timing lockstep`, `tuna run --backend hbridge --timing lockstep`):
+the board advances one control period per answer of the bridge, through the real protocol,
+framing and bridge, so
 
-The backend comparisons run the joint controllers in open loop: they compare the plant path
-(bridge, board, link), and a closed loop would correct, and so hide, a difference between
-backends. The default closed loop over the board is measured by
-bench/bench_board_closed_loop.py: over the board it differs run to run (docs/control.md).
+- two runs record the same bytes on every topic but /diagnostics and /rosout;
+- a run with link faults (1 % corrupted bytes, dropped chunks, an unplug) records the same
+  bytes as a clean one, in the default closed loop: in lockstep a fault costs wall time only
+  (on wall time that loop over that link is a benchmark: a CI run once gave 20 %);
+- against --backend sim (lockstep, the same seed, the same 2 ms command delay) the run
+  differs only by what the frames quantise: coil voltages to whole millivolts (the Hall
+  counts are the simulator's own quantised angles, the gyro and accelerometer counts feed
+  nothing in this gait, the odometry is float32). The tolerances are pinned to the measured
+  difference, no retry.
+
+Wall time (the default, as with the fish): 1 % corrupted bytes plus an unplug keep the graph
+swimming and publish no corrupt frame. How much a wall-time run differs from run to run is
+a benchmark (bench/bench_board_closed_loop.py prints the spread), not a test.
+
+The comparisons with the simulator run the joint controllers in open loop: they compare the
+plant path (bridge, board, link), which a closed loop would correct, and so hide.
 """
 
 import csv
@@ -19,6 +32,7 @@ import time
 
 from conftest import next_domain, TUNA, tuna
 from mcap.reader import make_reader
+from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
@@ -27,6 +41,9 @@ from tuna_sim.emulator import control
 DURATION = 6.0
 FREQ = 3.0
 RES = 2.0 * math.pi / 4096
+EXCLUDED = {'/diagnostics', '/rosout'}   # they carry wall times
+RATE_100 = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom'] + [
+    f'/tuna/joint{i}/{kind}' for i in (1, 2, 3) for kind in ('reference', 'coil_command')]
 
 
 def load(run_dir):
@@ -49,17 +66,41 @@ def load(run_dir):
     return np.array(js), np.array(od), topics, diag
 
 
-def swim(js, od, window=2.0, after=DURATION - 2.5):
-    """Amplitudes (rad, least-squares fit at the gait frequency) and mean speed (m/s) over
-    ``window`` s starting ``after`` s after the joints start to move.
+def by_topic(run_dir):
+    """topic -> [(the message's bytes, a function giving its bytes re-encoded from its
+    decoded fields)] in recorded order."""
+    out, coders = {}, {}
+    with open(glob.glob(os.path.join(run_dir, '*.mcap'))[0], 'rb') as f:
+        for schema, ch, m in make_reader(f).iter_messages():
+            if schema.id not in coders:
+                text = schema.data.decode()
+                coders[schema.id] = (generate_dynamic(schema.name, text)[schema.name],
+                                     serialize_dynamic(schema.name, text)[schema.name])
+            dec, enc = coders[schema.id]
+            out.setdefault(ch.topic, []).append(
+                (bytes(m.data), lambda data=m.data, dec=dec, enc=enc: enc(dec(data))))
+    return out
 
-    The fish still accelerates at the end of a short run, so both backends are compared at
-    the same time since the swim started, not at the end of their recordings (with the
-    board the graph runs on wall time and the CPG starts before the launcher's window).
-    """
+
+def same_messages(first, second, topic, counted):
+    """Both lists hold the same messages: byte for byte, or, where the bytes differ, field
+    for field (the CDR padding between fields is memory the middleware does not clear: the
+    markers' once held 'ise' of another message's 'cruise', and nothing else differed). Counts
+    the messages equal only field for field in counted[topic]."""
+    if len(first) != len(second):
+        return False
+    for (a, a_fields), (b, b_fields) in zip(first, second):
+        if a != b:
+            if a_fields() != b_fields():
+                return False
+            counted[topic] = counted.get(topic, 0) + 1
+    return True
+
+
+def swim(js, od, t0, window=2.0):
+    """Amplitudes (rad, least-squares fit at the gait frequency) and mean speed (m/s) over
+    [t0, t0 + window) of the joint states' and odometry's stamps."""
     t = js[:, 0]
-    moving = np.any(np.abs(js[:, 1:]) > 0.02, axis=1)
-    t0 = t[np.argmax(moving)] + after
     m = (t >= t0) & (t < t0 + window)
     assert t[-1] >= t0 + window - 0.05, 'the recording ends before the comparison window'
     w = 2.0 * math.pi * FREQ
@@ -94,92 +135,147 @@ class Emulator:
         self.proc.wait(timeout=10)
 
 
-def run_hbridge(runs_dir, name, emu, during=None):
-    args = ('run', '--backend', 'hbridge', '--port', emu.link, '--duration', DURATION,
-            '--controller-mode', 'open_loop',
+def run_hbridge(runs_dir, name, emu, *extra, during=None, duration=DURATION,
+                mode='open_loop'):
+    args = ('run', '--backend', 'hbridge', '--port', emu.link, '--duration', duration,
+            '--controller-mode', mode, *extra,
             '--name', name, '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status')
     th = threading.Thread(target=during) if during else None
     if th:
         th.start()
     try:
-        p = tuna(*args, timeout=120)
+        p = tuna(*args, timeout=180)
     finally:
         if th:
             th.join()
     return p, os.path.join(runs_dir, name)
 
 
-def _board_then_sim(runs_dir, folder, k):
-    """One board run, then the simulator at the command latency the board measured (its
-    median, to the simulator's 1 ms step)."""
-    emu = Emulator(str(folder))
+def run_lockstep_board(runs_dir, folder, name, *emulator_args, during=None,
+                       duration=DURATION, mode='open_loop'):
+    """One lockstep run against a fresh emulator (board time starts at 0 at its boot)."""
+    os.makedirs(folder, exist_ok=True)
+    emu = Emulator(folder, '--timing', 'lockstep', '--seed', 0, *emulator_args)
     try:
-        p, hb_dir = run_hbridge(runs_dir, f'cmp-hbridge{k}', emu)
+        _, run_dir = run_hbridge(runs_dir, name, emu, '--timing', 'lockstep',
+                                 during=(lambda: during(emu)) if during else None,
+                                 duration=duration, mode=mode)
         status = control(emu.ctl, 'status')
     finally:
         emu.stop()
-    delay = min(0.009, max(0.0, round(status['command_latency_median_s'] * 1000.0) / 1000.0))
-    cfg = folder / f'delay{k}.yaml'
-    cfg.write_text(f'sim:\n  command_delay: {delay}\n')
-    tuna('run', '--duration', DURATION, '--controller-mode', 'open_loop', '--config', cfg,
-         '--name', f'cmp-sim{k}', '--runs-dir', runs_dir,
-         '--domain-id', next_domain(), '--no-status', timeout=120)
-    status['sim_command_delay_s'] = delay
-    sim_dir = os.path.join(runs_dir, f'cmp-sim{k}')
-    a_s, v_s = swim(*load(sim_dir)[:2])
-    a_h, v_h = swim(*load(hb_dir)[:2])
-    same = bool(np.all(np.abs(a_h / a_s - 1.0) < 0.05) and abs(v_h / v_s - 1.0) < 0.05)
-    return sim_dir, hb_dir, status, (a_s, v_s, a_h, v_h), same
+    return run_dir, status
 
 
 @pytest.fixture(scope='module')
-def sim_and_hbridge(runs_dir, tmp_path_factory):
-    """The board run first, then the simulator at the latency the board measured: in open
-    loop the chain is that sensitive (2 ms more latency moves the amplitudes by 3-6 % near
-    3 Hz), and the comparison is of the plant path at equal latency.
+def sim_run(runs_dir):
+    tuna('run', '--duration', DURATION, '--controller-mode', 'open_loop', '--name', 'cmp-sim',
+         '--runs-dir', runs_dir, '--domain-id', next_domain(), '--no-status', timeout=180)
+    return os.path.join(runs_dir, 'cmp-sim')
 
-    Up to two more attempts if the first misses: on this shared 2-core machine the board
-    path in open loop varies by up to ~10 % from run to run under load (the host's latency
-    tail, which a fixed simulator delay does not reproduce); about one clean-clone CI run in
-    four or five missed 5 % once, and one at load average 3 missed it twice (board command
-    latency median 4-5 ms, p90 8 ms, emulator lag up to 0.1 s). All attempts are printed;
-    three misses fail the test."""
+
+@pytest.fixture(scope='module')
+def lockstep_runs(runs_dir, tmp_path_factory):
     folder = tmp_path_factory.mktemp('emu')
-    attempts = []
-    for k in range(3):
-        attempts.append(_board_then_sim(runs_dir, folder, k))
-        if attempts[-1][-1]:
-            break
-    return attempts
+    return [run_lockstep_board(runs_dir, str(folder / f'e{k}'), f'cmp-hbridge{k}')
+            for k in range(2)]
 
 
-def test_hbridge_swims_like_the_simulator(sim_and_hbridge):
-    for k, (_, _, status, (a_s, v_s, a_h, v_h), same) in enumerate(sim_and_hbridge):
-        print(f'\nattempt {k}: amplitudes sim {np.round(a_s, 4)} hbridge {np.round(a_h, 4)} '
-              f'ratio {np.round(a_h / a_s, 3)}; speed sim {v_s:.4f} hbridge {v_h:.4f} m/s '
-              f'ratio {v_h / v_s:.3f}; emulator max lag {status["max_lag_s"]:.3f} s; board '
-              f'command latency median {status["command_latency_median_s"]:.4f} s, mean '
-              f'{status["command_latency_mean_s"]:.4f} s, p90 '
-              f'{status["command_latency_p90_s"]:.4f} s (simulator '
-              f'{status["sim_command_delay_s"]:.3f} s)')
-    sim_dir, hb_dir, status, (a_s, v_s, a_h, v_h), _ = sim_and_hbridge[-1]
-    js_s, od_s, topics_s, _ = load(sim_dir)
-    js_h, od_h, topics_h, diag = load(hb_dir)
-    # The same topics but /clock, which the board replaces (wall time, board stamps).
-    assert '/clock' in topics_s and '/clock' not in topics_h
-    assert topics_s - {'/clock'} <= topics_h
-    assert np.all(np.abs(a_h / a_s - 1.0) < 0.05), (a_s, a_h)
-    assert abs(v_h / v_s - 1.0) < 0.05, (v_s, v_h)
-    # A clean link: nothing dropped, nothing lost.
-    assert int(diag['bad_crc']) == 0 and int(diag['lost_frames']) == 0
-    assert int(diag['seq_duplicates']) == int(diag['seq_stale']) == 0
-    assert int(diag['reconnects']) == 0 and diag['handshake'] == 'ready'
-    assert int(diag['protocol']) == status['protocol']   # both ends speak one version
-    dt = np.diff(js_h[:, 0])
-    assert np.all(dt > 0), 'board stamps must increase'
+def test_lockstep_hbridge_runs_record_the_same_bytes(lockstep_runs):
+    (first_dir, st0), (second_dir, st1) = lockstep_runs
+    first, second = by_topic(first_dir), by_topic(second_dir)
+    assert set(first) == set(second)
+    padding = {}
+    for topic in set(first) - EXCLUDED:
+        assert same_messages(first[topic], second[topic], topic, padding), f'{topic} differs'
+    # 6 s at 100 Hz of board time: steps 0..600, each once; the board took 600 answers.
+    for topic in RATE_100 + ['/tf']:
+        assert len(first[topic]) == 601, (topic, len(first[topic]))
+    assert st0['steps'] == st1['steps'] == 600 and st0['t'] == DURATION
+    js, od, _, diag = load(first_dir)
+    assert [round(t * 1e9) for t in od[:, 0]] == [k * 10_000_000 for k in range(601)]
+    assert np.array_equal(js[:, 0], od[:, 0])
+    # A clean link: nothing lost, no answer that the board could not use.
+    assert diag['timing'] == 'lockstep' and int(diag['late_commands']) == 0
+    assert int(diag['bad_crc']) == int(diag['lost_frames']) == int(diag['stale_steps']) == 0
+    assert st0['stale_steps'] == 0 and st0['rx']['bad_crc'] == 0
+    print(f'\nlockstep hbridge: 2 runs, every topic but {sorted(EXCLUDED)} the same (equal '
+          f'only field for field, padding aside: {padding or "none"}); the board resent '
+          f'{st0["resends"]} / {st1["resends"]} telemetry frames (waiting for the start and '
+          f'after the end), the bridge answered {diag["answer_resends"]} repeats')
 
 
-def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_dir, tmp_path):
+def test_lockstep_hbridge_swims_like_the_lockstep_simulator(sim_run, lockstep_runs):
+    """Sample by sample against the simulator: the same joint angles until a millivolt of
+    command quantisation first tips a Hall count, and then within a few counts."""
+    hb_dir, _ = lockstep_runs[0]
+    js_s, od_s, topics_s, _ = load(sim_run)
+    js_h, od_h, topics_h, _ = load(hb_dir)
+    assert topics_s == topics_h   # /clock too: the board's time
+    assert np.array_equal(js_s[:, 0], js_h[:, 0]) and len(js_s) == 601
+    counts = np.rint(np.abs(js_h[:, 1:] - js_s[:, 1:]) / RES).astype(int)
+    first = int(np.argmax(counts.max(axis=1) > 0))
+    same_rows = float(np.mean(counts.max(axis=1) == 0))
+    a_s, v_s = swim(js_s, od_s, 3.5)
+    a_h, v_h = swim(js_h, od_h, 3.5)
+    pos = float(np.max(np.hypot(*(od_h[:, 1:] - od_s[:, 1:]).T)))
+    print(f'\nhbridge vs sim, lockstep, open loop: first Hall count apart at t = '
+          f'{js_s[first, 0]:.2f} s; {100 * same_rows:.1f} % of the samples identical; at most '
+          f'{counts.max()} counts ({counts.max() * RES * 1e3:.2f} mrad) apart, mean '
+          f'{counts.mean():.3f}; amplitudes over 3.5-5.5 s sim {np.round(a_s, 5)} hbridge '
+          f'{np.round(a_h, 5)} (ratio - 1: {np.round(a_h / a_s - 1, 6)}); speed sim '
+          f'{v_s:.6f} hbridge {v_h:.6f} m/s (ratio - 1: {v_h / v_s - 1:+.2e}); head position '
+          f'at most {pos * 1e6:.1f} um apart')
+    # Both runs are deterministic, so the difference is one figure (docs/status.md): from
+    # t = 0.37 s on 80 % of the samples identical, the others one count (1.5 mrad) apart
+    # (0.070 counts on average), amplitudes within 1.2e-4, speed 3e-5, the head 75 um. The
+    # bounds leave about four times that: a change of the plant path shows (1 ms more command
+    # delay moves the amplitudes by 1-3 %), a change elsewhere in the graph's numbers too.
+    assert counts.max() <= 2 and counts.mean() < 0.3
+    assert np.all(np.abs(a_h / a_s - 1.0) < 5e-4), (a_s, a_h)
+    assert abs(v_h / v_s - 1.0) < 2e-4, (v_s, v_h)
+    assert pos < 5e-4
+
+
+def test_lockstep_link_faults_cost_wall_time_only(runs_dir, tmp_path):
+    """The default closed loop, 1 % corrupted bytes and 2 % dropped chunks (both ways) and an
+    unplug of 0.5 s: the run records what a clean run records, byte for byte. The resend
+    timeout is 20 ms, so the two thirds of the steps that lose a frame cost little."""
+    clean_dir, _ = run_lockstep_board(runs_dir, str(tmp_path / 'clean'), 'clean-closed',
+                                      duration=3.0, mode='closed_loop')
+    events = {}
+
+    def unplug_later(emu):
+        end = time.monotonic() + 60
+        while time.monotonic() < end and control(emu.ctl, 'status')['t'] < 1.0:
+            time.sleep(0.05)
+        events['unplugged_at'] = control(emu.ctl, 'status')['t']
+        control(emu.ctl, 'unplug 0.5')
+
+    run_dir, st = run_lockstep_board(runs_dir, str(tmp_path / 'lossy'), 'lossy-closed',
+                                     '--fault-rate', 0.01, '--drop-rate', 0.02,
+                                     '--resend-timeout', 0.02, during=unplug_later,
+                                     duration=3.0, mode='closed_loop')
+    clean, lossy = by_topic(clean_dir), by_topic(run_dir)
+    padding = {}
+    _, _, _, diag = load(run_dir)
+    print(f'\nlockstep with faults: {st["bytes_corrupted"]} bytes corrupted, '
+          f'{st["chunks_dropped"]} chunks dropped, unplugged at board time '
+          f'{events.get("unplugged_at")} s; the board resent {st["resends"]} telemetry '
+          f'frames, dropped {st["rx"]["bad_crc"]} bad answers and {st["stale_steps"]} stale '
+          f'ones; the bridge saw {diag["step_repeats"]} repeats, sent '
+          f'{diag["answer_resends"]} answers again, reconnected {diag["reconnects"]} times')
+    assert st['bytes_corrupted'] > 0 and st['chunks_dropped'] > 0 and st['unplugs'] == 1
+    assert st['resends'] > 0 and int(diag['reconnects']) >= 1
+    assert set(lossy) == set(clean)
+    for topic in set(lossy) - EXCLUDED:
+        assert same_messages(lossy[topic], clean[topic], topic, padding), f'{topic} differs'
+    for topic in RATE_100:
+        assert len(lossy[topic]) == 301, (topic, len(lossy[topic]))
+    print(f'the same as the clean run (equal only field for field: {padding or "none"})')
+
+
+def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_run, runs_dir, tmp_path):
+    """Wall time, as with the fish."""
     emu = Emulator(str(tmp_path), '--fault-rate', 0.01)
     events = {}
 
@@ -205,7 +301,11 @@ def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_
           f'lost {diag["lost_frames"]}, seq_duplicates {diag["seq_duplicates"]}, '
           f'seq_stale {diag["seq_stale"]}, seq_resyncs {diag["seq_resyncs"]}, '
           f'reconnects {diag["reconnects"]}; published '
-          f'{len(js)} of {status["telemetry_sent"]} telemetry frames')
+          f'{len(js)} of {status["telemetry_sent"]} telemetry frames; emulator lag at most '
+          f'{status["max_lag_s"]:.3f} s')
+    # Wall time: no /clock, board stamps that increase.
+    assert '/clock' not in topics and diag['timing'] == 'realtime'
+    assert np.all(np.diff(js[:, 0]) > 0), 'board stamps must increase'
     assert status['bytes_corrupted'] > 100 and status['unplugs'] == 1
     assert int(diag['bad_crc']) + int(diag['bad_length']) + int(diag['bad_version']) > 50
     assert int(diag['seq_gaps']) > 0 and int(diag['reconnects']) >= 1
@@ -214,10 +314,15 @@ def test_corrupt_bytes_and_unplug_keep_the_graph_swimming(sim_and_hbridge, runs_
         sent = {(int(r['hall1']), int(r['hall2']), int(r['hall3'])) for r in csv.DictReader(f)}
     counts = {tuple(int(round(q / RES)) + 2048 for q in row[1:]) for row in js}
     assert counts <= sent, counts - sent
-    # Still swimming after the replug: the last 2 s against the clean simulator run.
-    sim_dir = sim_and_hbridge[-1][0]
-    a_s, v_s = swim(*load(sim_dir)[:2])
-    a_f, v_f = swim(js, od)
+    # Still swimming after the replug: 3.5-5.5 s after the joints started to move, against
+    # the simulator's 3.5-5.5 s (on wall time the cpg starts before the launcher's window).
+    a_s, v_s = swim(*load(sim_run)[:2], 3.5)
+    moving = np.any(np.abs(js[:, 1:]) > 0.02, axis=1)
+    a_f, v_f = swim(js, od, js[np.argmax(moving), 0] + 3.5)
     print(f'after replug, with 1 % corruption: amplitudes {np.round(a_f, 4)} '
           f'(sim {np.round(a_s, 4)}), speed {v_f:.4f} (sim {v_s:.4f}) m/s')
-    assert np.all(a_f > 0.8 * a_s) and v_f > 0.5 * v_s
+    # Swimming, not how well: on wall time the figure depends on the machine's load (two
+    # thirds of the telemetry lost, the emulator up to 0.7 s behind the wall clock at a load
+    # average of 10 gave 0.62-0.90 of the amplitudes and 0.41 of the speed);
+    # bench/bench_board_closed_loop.py --fault-rate 0.01 measures it.
+    assert np.all(a_f > 0.5 * a_s) and v_f > 0.25 * v_s
