@@ -320,21 +320,27 @@ def cmd_param_set(s: Session, a: argparse.Namespace) -> int:
     return 1
 
 
-def run_command(a: argparse.Namespace) -> int:
+def with_session(a: argparse.Namespace, command, interrupted: int = 0) -> int:
+    """``command(session, a)`` in a Session; what is not there gets one line and exit 1, Ctrl-C
+    exit ``interrupted`` (0 for the streaming commands, as ros2's end by Ctrl-C)."""
     try:
         s = Session(a)
-    except Exception as exc:   # rclpy refuses a domain id it cannot use, for one
+    except Exception as exc:   # noqa: B902 - rclpy refuses a domain id it cannot use
         print(f'error: {exc}', file=sys.stderr)
         return 1
     try:
-        return a.introspect(s, a)
+        return command(s, a)
     except NotThere as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        return 0
+        return interrupted
     finally:
         s.close()
+
+
+def run_command(a: argparse.Namespace) -> int:
+    return with_session(a, a.introspect)
 
 
 def _common(p: argparse.ArgumentParser, listing: bool = False) -> None:

@@ -147,21 +147,8 @@ def cmd_stop(s, a: argparse.Namespace) -> int:
 
 
 def run_live(a: argparse.Namespace) -> int:
-    from .introspect import NotThere, Session
-    try:
-        s = Session(a)
-    except Exception as exc:   # noqa: B902 - rclpy refuses a domain id it cannot use
-        print(f'error: {exc}', file=sys.stderr)
-        return 1
-    try:
-        return a.live(s, a)
-    except NotThere as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        s.close()
+    from .introspect import with_session
+    return with_session(a, a.live, interrupted=130)
 
 
 def _common(p: argparse.ArgumentParser, handler) -> None:
