@@ -18,23 +18,14 @@ import argparse
 import math
 import sys
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, Optional
 
-DEFAULT_TIMEOUT_S = 5.0   # a graph being discovered, a service found and answering
+from .config import parse_list
+from .introspect import DEFAULT_TIMEOUT_S
 STOP_WAIT_S = 300.0       # a long run's summary takes a while
 
 
 # ---------------------------------------------------------------------- ROS-free
-def parse_floats(text: str, what: str) -> List[float]:
-    try:
-        vals = [float(x) for x in text.split(',') if x.strip()]
-    except ValueError:
-        raise ValueError(f'{what} must be comma-separated numbers (got {text!r})') from None
-    if not vals:
-        raise ValueError(f'{what} is empty')
-    return vals
-
-
 def gait_changes(frequency: Optional[float] = None, phase_lag_pi: Optional[float] = None,
                  amplitudes: Optional[str] = None, offsets: Optional[str] = None,
                  drive_mode: Optional[str] = None) -> Dict[str, Any]:
@@ -45,9 +36,9 @@ def gait_changes(frequency: Optional[float] = None, phase_lag_pi: Optional[float
     if phase_lag_pi is not None:
         out['phase_lag'] = float(phase_lag_pi) * math.pi
     if amplitudes is not None:
-        out['amplitudes'] = parse_floats(amplitudes, '--amplitudes')
+        out['amplitudes'] = parse_list(amplitudes, '--amplitudes')
     if offsets is not None:
-        out['offsets'] = parse_floats(offsets, '--offsets')
+        out['offsets'] = parse_list(offsets, '--offsets')
     if drive_mode is not None:
         out['drive_mode'] = drive_mode
     return out
