@@ -11,8 +11,9 @@ framing and bridge, so
 - against --backend sim (lockstep, the same seed, the same 2 ms command delay) the run
   differs only by what the frames quantise: coil voltages to whole millivolts (the Hall
   counts are the simulator's own quantised angles, the gyro and accelerometer counts feed
-  nothing in this gait, the odometry is float32). The tolerances are pinned to the measured
-  difference, no retry.
+  nothing in this gait, the odometry is float32). Each run's own commands replayed through
+  the simulator core give its joint states bit for bit, the board's rounded to millivolts.
+  The tolerances are pinned to the measured difference, no retry.
 
 Wall time (the default, as with the fish): 1 % corrupted bytes plus an unplug keep the graph
 swimming and publish no corrupt frame. How much a wall-time run differs from run to run is
@@ -234,6 +235,51 @@ def test_lockstep_hbridge_swims_like_the_lockstep_simulator(sim_run, lockstep_ru
     assert np.all(np.abs(a_h / a_s - 1.0) < 5e-4), (a_s, a_h)
     assert abs(v_h / v_s - 1.0) < 2e-4, (v_s, v_h)
     assert pos < 5e-4
+
+
+def _replay(run_dir, millivolts):
+    """The run's recorded coil commands stepped through a fresh simulator as the simulator
+    node steps (step_command, the 2 ms delay, sensors read once per step), the voltages as
+    recorded or as a frame carries them (whole millivolts): the number of steps whose joint
+    state differs from the recorded one, and the first."""
+    from tuna_sim.params import FishParams
+    from tuna_sim.simulator import FishSimulator
+    js, cmds = {}, {}
+    with open(glob.glob(os.path.join(run_dir, '*.mcap'))[0], 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, ch, _, m in reader.iter_decoded_messages():
+            t = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec \
+                if hasattr(m, 'header') else None
+            if ch.topic == '/tuna/joint_states':
+                js[t] = list(m.position)
+            elif ch.topic.endswith('/coil_command'):
+                cmds.setdefault(t, {})[m.joint_index] = m
+    sim = FishSimulator(FishParams(), joints='em', env='water', seed=0, dt=0.001)
+    reading, differ = sim.read_sensors(), []
+    for k in range(int(DURATION * 100)):
+        t = k * 10_000_000
+        if [float(a) for a in reading.joint_angles] != js[t]:
+            differ.append(k)
+        v = [c.voltage if c.enable else 0.0 for c in (cmds[t][j] for j in (1, 2, 3))]
+        if millivolts:
+            v = [int(round(x * 1000.0)) * 1e-3 for x in v]
+        sim.step_command(0.01, v, 'cruise', 0.002)
+        reading = sim.read_sensors()
+    return len(differ), (differ[0] if differ else None)
+
+
+def test_the_difference_from_the_simulator_is_the_millivolts(sim_run, lockstep_runs):
+    """What explains the difference: each run's own coil commands, stepped through the
+    simulator core, give its joint states bit for bit, the board's as whole millivolts (the
+    COIL/STEP frame), the simulator's as they are; the rounding alone first moves a Hall
+    count at step 37, where the runs part."""
+    hb_dir, _ = lockstep_runs[0]
+    assert _replay(hb_dir, millivolts=True) == (0, None)
+    assert _replay(sim_run, millivolts=False) == (0, None)
+    n, first = _replay(hb_dir, millivolts=False)
+    print(f'\nthe commands of the board run unrounded: {n} of 600 steps differ, the first '
+          f'{first}')
+    assert n > 0 and first == 37
 
 
 def test_lockstep_link_faults_cost_wall_time_only(runs_dir, tmp_path):
