@@ -186,7 +186,8 @@ def _lockstep_run(folder, steps, faults=()):
         _stop(link, proc)
 
 
-def test_lockstep_board_steps_on_answers_and_a_corrupted_answer_only_delays(tmp_path):
+def test_lockstep_board_steps_on_answers_and_a_corrupted_answer_or_a_stall_only_delay(
+        tmp_path):
     link, proc, log = _start(tmp_path, '--timing', 'lockstep', '--resend-timeout', '0.1')
     ctl = link + '.ctl'
     try:
@@ -211,14 +212,27 @@ def test_lockstep_board_steps_on_answers_and_a_corrupted_answer_only_delays(tmp_
         rep = host.telemetry(t1.t_us)
         assert rep.t_us == t1.t_us and rep.hall == t1.hall   # the same sample, resent
         host.answer(rep, (6.0, 6.0, 6.0))
-        assert host.telemetry(t1.t_us + 1).t_us == 20_000
+        t2 = host.telemetry(t1.t_us + 1)
+        assert t2.t_us == 20_000
+        # A stall: the answer is lost in it, board time does not move, and once the stall is
+        # over the resend brings the step again.
+        assert control(ctl, 'stall 0.3')['ok']
+        host.answer(t2, (6.0, 6.0, 6.0))
+        time.sleep(0.1)
+        assert control(ctl, 'status')['t'] == pytest.approx(0.02)
+        rep = host.telemetry(t2.t_us)
+        assert rep.t_us == t2.t_us
+        host.answer(rep, (6.0, 6.0, 6.0))
+        assert host.telemetry(t2.t_us + 1).t_us == 30_000
         st = control(ctl, 'status')
-        assert st['steps'] == 2 and st['rx']['bad_crc'] == 1 and st['stale_steps'] == 0
+        assert st['steps'] == 3 and st['rx']['bad_crc'] == 1 and st['stale_steps'] == 0
+        assert st['trips'] == [] and st['stalls'] == 1
     finally:
         _stop(link, proc)
     # The telemetry log holds each board time once, resends not again.
     with open(log) as f:
-        assert [int(r.split(',')[0]) for r in f.read().splitlines()[1:]] == [0, 10_000, 20_000]
+        assert [int(r.split(',')[0]) for r in f.read().splitlines()[1:]] == [
+            0, 10_000, 20_000, 30_000]
 
 
 def test_lockstep_runs_are_the_same_with_or_without_link_faults(tmp_path):
