@@ -39,21 +39,27 @@ def _nodes_left(run_dir):
 @pytest.fixture(scope='module')
 def live_run(runs_dir):
     """`tuna run --duration 0`, changed from outside while it swims, then `tuna stop`: the
-    commands' outputs and the run folder."""
+    commands' outputs and the run folder. Realtime, so that the wall-time waits between the
+    commands are simulated time too (a lockstep graph on a loaded CI machine had reached only
+    0.63 s when the first change came)."""
     domain = next_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     run_dir = os.path.join(runs_dir, 'live')
     proc = subprocess.Popen(
         [os.path.join(ROOT, 'tuna'), 'run', '--duration', '0', '--name', 'live',
-         '--runs-dir', str(runs_dir), '--no-status'],
+         '--runs-dir', str(runs_dir), '--no-status', '--timing', 'realtime'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     out = {}
     try:
-        deadline = time.time() + 90
-        while time.time() < deadline and not os.path.exists(os.path.join(run_dir, 'live.mcap')):
-            time.sleep(0.2)
-        time.sleep(3.0)
         live = ('--domain-id', domain, '--timeout', 20)
+        # Until the run has swum 1.5 s (the recording exists long before the start).
+        deadline = time.time() + 120
+        while True:
+            assert time.time() < deadline and proc.poll() is None, 'the run did not start'
+            p = tuna('topic', 'echo', '/clock', '--once', *live, check=False, env=env)
+            c = yaml.safe_load(p.stdout.split('---')[0]) if p.returncode == 0 else None
+            if c and c['clock']['sec'] + c['clock']['nanosec'] * 1e-9 >= 1.5:
+                break
         out['gait'] = tuna('gait', '--frequency', 2.0, *live, check=False, env=env)
         # Refusals: the cpg's own check of the merged gait, and a parameter's range.
         out['offset'] = tuna('gait', '--offsets', '0.4,0,0', *live, check=False, env=env)
