@@ -37,12 +37,14 @@ def test_a_full_disk_stops_the_graph_with_the_reason_and_keeps_the_recording(sma
     assert 'simulated time' not in p.stderr.split('could not write')[0]
     left = subprocess.run(['pgrep', '-f', f'params-file {run_dir}'], capture_output=True)
     assert left.stdout == b'', 'nodes left running after the recorder failed'
-    # Readable at least up to the last flush the recorder reported, without a gap, and said
-    # to be unclosed.
+    # Readable at least up to the last flush the recorder reported (in log time: the
+    # recorder's clock, which a backlog of /clock messages on a loaded machine can run ahead
+    # of: a CI run kept /clock up to 11.89 s at log time 12.77 s), /clock without a gap, and
+    # said to be unclosed.
     msgs = list(RecordingReader(str(run_dir / 'full.mcap')).messages())
+    assert max(m.log_time_ns for m in msgs) * 1e-9 >= kept - 0.0005   # printed to 1 ms
     clock = [stamp_from_cdr(m.data) for m in msgs if m.topic == '/clock']
-    assert len(clock) > 100 and clock[-1] * 1e-9 >= kept - 1e-9, (clock[-1], kept)
-    assert clock == [k * 10_000_000 for k in range(len(clock))]
+    assert len(clock) > 100 and clock == [k * 10_000_000 for k in range(len(clock))]
     assert 'NO: the file was not closed' in tuna('info', run_dir / 'full.mcap').stdout
     # The summary is printed from what was kept, and not saving it is said.
     assert 'tuna run summary' in p.stdout
