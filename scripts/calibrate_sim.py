@@ -2,6 +2,8 @@
 
     scripts/with-env python scripts/calibrate_sim.py [--quick] [--table3] [--table3-fit]
         [--table3-held]
+    scripts/with-env python scripts/calibrate_sim.py [--quick] --crossval [--crossval-free]
+    scripts/with-env python scripts/calibrate_sim.py [--quick] --identify
 
 Stages (each a bounded least-squares fit with scipy.optimize.least_squares, trust-region
 reflective, finite-difference Jacobian):
@@ -12,9 +14,10 @@ reflective, finite-difference Jacobian):
     gravity, at 1 and 3 Hz, phase lags 0 .. 0.5 pi. Joints: ideal, the Fig. 17 amplitudes
     (0.26, 0.26, 0.12) rad (the paper gives no amplitudes for Table II). Free: the turntable
     yaw inertia I_t in [0, 0.05] kg m^2 (a 1 kg disc of 0.3 m diameter has
-    m r^2 / 2 = 0.011 kg m^2) and the bearing viscous damping c in [0, 0.1] N m s/rad.
-    Residuals r_ij = ht_model - ht_paper (12 cells); runs of ``--pivot-duration`` s, figures
-    over the second half.
+    m r^2 / 2 = 0.011 kg m^2); the bearing viscous damping c is held at DAMPING_HELD
+    (0.0215 N m s/rad, the stored value of an earlier fit of both): the 12 cells do not
+    determine it (``--identify``). Residuals r_ij = ht_model - ht_paper (12 cells); runs of
+    ``--pivot-duration`` s, figures over the second half.
 
 (b) Fluid, Fig. 17: ideal joints, 3 Hz, 0.3 pi, (0.26, 0.26, 0.12) rad, 0.5 s ramp, 10 s.
     Targets: steady speed V (CoM, 5-10 s) = 0.16 m/s and the 90 % rise time (first time the
@@ -39,9 +42,11 @@ reflective, finite-difference Jacobian):
     paper's 1.5 m tank leaves the 0.44 m fish about 1.06 m of travel, which the Fig. 17 gait
     covers in about 7 s from rest, so its 3 Hz speeds cannot be second-half means of 10 s
     runs. Free: the coil torque constant scale (k0 x s of EARLIER_JOINT's 0.15 N m/A) in
-    [0.3, 2], the joint viscous friction b in [0, 0.2] N m s/rad and the Coulomb friction in
-    [0, 0.1] N m (seals, skin and bearings: unknown for the prototype); the coil's R, L and
-    current limit stay at their design estimate. Residuals: the 12 speeds minus the paper's.
+    [0.3, 2] and the joint viscous friction b in [0, 0.2] N m s/rad (seals, skin and
+    bearings: unknown for the prototype); the Coulomb friction is held at COULOMB_HELD
+    (0.0034 N m, the stored value of an earlier fit of all three): the 12 cells do not
+    determine it (``--identify``). The coil's R, L and current limit stay at their design
+    estimate. Residuals: the 12 speeds minus the paper's.
     The graph's swing priors (bench/identify_swing.py) and the motion figures of
     docs/control.md were redone on the result.
 
@@ -57,6 +62,18 @@ reflective, finite-difference Jacobian):
     two figures. Each prints the parameters (and which sit on a bound), the 12 cells and the
     Fig. 18 shape check.
 
+Out-of-sample checks (``--crossval``, only these): stages (a) and (d) refitted on each
+split of :func:`tuna_sim.crossval.table_splits` (train on the 1 Hz row and score the 3 Hz
+row, the reverse, leave one phase-lag column out; in-sample for reference), from the
+stored defaults (the fluid of (b) stays), beside a one-parameter rule on the same split:
+for Table III the scaling law v = s f, for Table II a constant swing factor (the scaling
+law of a ratio of amplitudes; :mod:`tuna_sim.crossval`). ``--crossval-free`` also refits
+the held parameters (damping, Coulomb) on each split.
+
+Identifiability (``--identify``, only this): the in-sample MAE / RMS with the bearing damping
+(Table II) or the Coulomb term (Table III) held at a range of values and the others
+refitted, and the three-parameter joint fit from four starts.
+
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
 """
@@ -67,14 +84,14 @@ import os
 import sys
 import time
 from dataclasses import replace
-from typing import Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.optimize import least_squares
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim'))
 
-from tuna_sim import sweep  # noqa: E402
+from tuna_sim import crossval, sweep  # noqa: E402
 from tuna_sim.params import FishParams, PivotParams  # noqa: E402
 
 LAGS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
@@ -87,6 +104,10 @@ FIG17_RISE = 2.0
 SPEED_SCALE = 0.005
 RISE_SCALE = 0.25
 PIVOT_BOUNDS = ((0.0, 0.0), (0.05, 0.1))           # (inertia kg m^2, damping N m s/rad)
+# Held, not fitted: Table II's 12 cells give MAE 0.0335-0.0340 (RMS 0.0421-0.0424) for any
+# bearing damping in 0 .. 0.0215 N m s/rad with the inertia refitted (--identify, 3 s runs);
+# the value is the stored PivotParams.damping.
+DAMPING_HELD = 0.0215
 FLUID_BOUNDS = ((0.1, 0.5), (1.5, math.pi))        # (cd_axial, k_lift)
 
 
@@ -97,11 +118,18 @@ def uncalibrated(params: FishParams) -> FishParams:
     return replace(p, fluid=replace(p.fluid, k_axial=0.1))
 
 
+def swing_cells(params: FishParams, cells: Sequence[Tuple[float, float]],
+                duration: float = 4.0) -> np.ndarray:
+    """Swing factors of the (frequency Hz, lag pi) cells, ideal joints, air pivot (in this
+    process: a 3 s cell takes ~0.05 s, less than a worker pool's start)."""
+    cfg = sweep.SweepConfig(duration=duration, env='air-pivot', params=params)
+    return np.array([sweep.run_cell(f, lag, cfg)['swing_factor'] for f, lag in cells])
+
+
 def swing_table(params: FishParams, duration: float = 4.0) -> np.ndarray:
     """Swing factors (2, 6): rows 1 and 3 Hz, columns :data:`LAGS`, ideal joints, air pivot."""
-    cfg = sweep.SweepConfig(duration=duration, env='air-pivot', params=params)
-    return np.array([[sweep.run_cell(f, lag, cfg)['swing_factor'] for lag in LAGS]
-                     for f in sorted(TABLE2)])
+    cells = [(f, lag) for f in sorted(TABLE2) for lag in LAGS]
+    return swing_cells(params, cells, duration).reshape(len(TABLE2), len(LAGS))
 
 
 def table2_array() -> np.ndarray:
@@ -126,17 +154,38 @@ def fig17(params: FishParams, duration: float = 10.0) -> Tuple[float, float]:
     return sweep.speed_rise(3.0, run, 0.9)
 
 
-def fit_pivot(params: FishParams, duration: float) -> Tuple[np.ndarray, np.ndarray, int]:
-    """Least-squares fit of (inertia, damping) to Table II; returns (x, residuals, nfev)."""
-    target = table2_array().ravel()
+def all_cells() -> np.ndarray:
+    """The mask of every cell of Table II / III (2, 6)."""
+    return np.ones((len(TABLE3), len(LAGS)), bool)
+
+
+def cells_of(mask: np.ndarray) -> List[Tuple[float, float]]:
+    """The (frequency Hz, lag pi) cells of a (2, 6) mask in ``table[mask]`` order."""
+    return crossval.cells_of(mask, sorted(TABLE3), LAGS)
+
+
+def fit_pivot(params: FishParams, duration: float, train: Optional[np.ndarray] = None,
+              damping: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, int]:
+    """Least-squares fit of (inertia, damping) to the Table II cells of the mask ``train``
+    (None: all 12); with ``damping`` given it is held there and only the inertia is fitted.
+    Returns (inertia, damping), the residuals on the training cells in ``table[train]``
+    order, and nfev."""
+    train = all_cells() if train is None else train
+    cells = cells_of(train)
+    target = table2_array()[train]
+    free = slice(0, 2) if damping is None else slice(0, 1)
+
+    def full(x: Sequence[float]) -> List[float]:
+        return list(x) if damping is None else list(x) + [damping]
 
     def res(x: Sequence[float]) -> np.ndarray:
-        return swing_table(with_pivot(params, x[0], x[1]), duration).ravel() - target
+        return swing_cells(with_pivot(params, *full(x)), cells, duration) - target
 
-    x0 = np.clip([0.01, 0.01], PIVOT_BOUNDS[0], PIVOT_BOUNDS[1])
-    sol = least_squares(res, x0, bounds=PIVOT_BOUNDS, x_scale=[0.01, 0.01],
-                        diff_step=[5e-4, 2e-3], xtol=1e-4, ftol=1e-5, max_nfev=40)
-    return sol.x, sol.fun, sol.nfev
+    lo, hi = np.array(PIVOT_BOUNDS[0])[free], np.array(PIVOT_BOUNDS[1])[free]
+    x0 = np.clip(np.array([0.01, 0.01])[free], lo, hi)
+    sol = least_squares(res, x0, bounds=(lo, hi), x_scale=[0.01, 0.01][free],
+                        diff_step=[5e-4, 2e-3][free], xtol=1e-4, ftol=1e-5, max_nfev=40)
+    return np.array(full(sol.x)), sol.fun, sol.nfev
 
 
 def fit_fluid(params: FishParams, duration: float) -> Tuple[np.ndarray, np.ndarray, int]:
@@ -164,6 +213,11 @@ EARLIER_JOINT = (0.15, 0.002, 0.005)
 # no parameter on a bound. Stored as the defaults (k0 = 0.15 x 1.6768 = 0.25152 N m/A).
 PROTO_START = (0.8, 0.06, 0.005)
 PROTOTYPE_JOINT = (1.6768, 0.0734, 0.0034)
+# Held, not fitted: Table III's 12 cells give RMS 0.0185-0.0187 m/s (MAE 0.0137-0.0144) for
+# any Coulomb term in 0 .. 0.1 N m (the whole range) with (k0, b) refitted, and four starts
+# of the three-parameter fit end at 0.015-0.060 N m (--identify); the value is the stored
+# EMJointParams.coulomb (of the order of the coil estimate's 0.005 N m).
+COULOMB_HELD = PROTOTYPE_JOINT[2]
 
 
 def with_joint(params: FishParams, k0_scale: float, viscous: float, coulomb: float
@@ -174,31 +228,57 @@ def with_joint(params: FishParams, k0_scale: float, viscous: float, coulomb: flo
                                          viscous=viscous, coulomb=coulomb))
 
 
-def table3_prototype(params: FishParams, duration: float = 10.0, column: str = 'tank_speed_mps'
-                     ) -> np.ndarray:
-    """Table III cells (2, 6) as the prototype was driven and measured: its controllers (FFT
-    groups of 10.24 s) make no correction inside a 10 s trial, so the joints run on the inner
-    servo alone (the sweep's 'open_loop'); speeds as tank trials (tank_speed_mps; ``column``
-    'speed_mps' gives the second-half means)."""
+def table3_prototype_cells(params: FishParams, cells: Sequence[Tuple[float, float]],
+                           duration: float = 10.0, column: str = 'tank_speed_mps'
+                           ) -> np.ndarray:
+    """Table III speeds (m/s) of the (frequency Hz, lag pi) cells as the prototype was driven
+    and measured: its controllers (FFT groups of 10.24 s) make no correction inside a 10 s
+    trial, so the joints run on the inner servo alone (the sweep's 'open_loop'); speeds as
+    tank trials (tank_speed_mps; ``column`` 'speed_mps' gives the second-half means)."""
     cfg = sweep.SweepConfig(duration=duration, joints='em', params=params,
                             controller_mode='open_loop')
-    rows = sweep.run_grid(sorted(TABLE3), LAGS, cfg)
-    return np.array([r[column] for r in rows]).reshape(len(TABLE3), len(LAGS))
+    return np.array([r[column] for r in sweep.run_cells(cells, cfg)])
 
 
-def fit_prototype(params: FishParams, x0: Sequence[float] = PROTO_START
-                  ) -> Tuple[np.ndarray, np.ndarray, int]:
-    """Stage (d): least-squares fit of (k0 scale, viscous N m s/rad, Coulomb N m) to
-    Table III with the prototype's drive (:func:`table3_prototype`)."""
-    target = np.array([TABLE3[f] for f in sorted(TABLE3)]).ravel()
+def table3_prototype(params: FishParams, duration: float = 10.0, column: str = 'tank_speed_mps'
+                     ) -> np.ndarray:
+    """Table III cells (2, 6) of :func:`table3_prototype_cells` (rows 1, 3 Hz)."""
+    return table3_prototype_cells(params, cells_of(all_cells()), duration, column).reshape(
+        len(TABLE3), len(LAGS))
+
+
+def table3_array() -> np.ndarray:
+    """Table III of the paper as a (2, 6) array (rows 1, 3 Hz), m/s."""
+    return np.array([TABLE3[f] for f in sorted(TABLE3)])
+
+
+def fit_prototype(params: FishParams, x0: Sequence[float] = PROTO_START,
+                  train: Optional[np.ndarray] = None, coulomb: Optional[float] = None,
+                  k0_scale: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, int]:
+    """Stage (d): least-squares fit of (k0 scale, viscous N m s/rad, Coulomb N m) to the
+    Table III cells of the mask ``train`` (None: all 12) with the prototype's drive
+    (:func:`table3_prototype_cells`); a ``coulomb`` or ``k0_scale`` given is held there and
+    the others are fitted. Returns (all three values, residuals on the training cells in
+    ``table[train]`` order, nfev)."""
+    train = all_cells() if train is None else train
+    cells = cells_of(train)
+    target = table3_array()[train]
+    held = (k0_scale, None, coulomb)
+    free = np.array([h is None for h in held])
+
+    def full(x: Sequence[float]) -> List[float]:
+        it = iter(x)
+        return [next(it) if h is None else h for h in held]
 
     def res(x: Sequence[float]) -> np.ndarray:
-        return table3_prototype(with_joint(params, *x)).ravel() - target
+        return table3_prototype_cells(with_joint(params, *full(x)), cells) - target
 
-    x0 = np.clip(x0, PROTO_BOUNDS[0], PROTO_BOUNDS[1])
-    sol = least_squares(res, x0, bounds=PROTO_BOUNDS, x_scale=[0.2, 0.02, 0.01],
-                        diff_step=[0.05, 0.05, 0.2], xtol=1e-3, ftol=1e-4, max_nfev=30)
-    return sol.x, sol.fun, sol.nfev
+    lo, hi = np.array(PROTO_BOUNDS[0])[free], np.array(PROTO_BOUNDS[1])[free]
+    x0 = np.clip(np.asarray(x0, float)[free], lo, hi)
+    sol = least_squares(res, x0, bounds=(lo, hi), x_scale=np.array([0.2, 0.02, 0.01])[free],
+                        diff_step=np.array([0.05, 0.05, 0.2])[free], xtol=1e-3, ftol=1e-4,
+                        max_nfev=30)
+    return np.array(full(sol.x)), sol.fun, sol.nfev
 
 
 HELD_BOUNDS = {'cd_axial': (0.05, 1.5), 'cf_lateral': (0.8, 2.0), 'k_lateral': (0.5, 1.2),
@@ -302,6 +382,137 @@ def fig18_shape_ok(params: FishParams, duration: float = 6.0) -> bool:
     return bool(np.all(np.diff(z, axis=0) > 0.0) and np.all((best > 0) & (best < len(LAGS) - 1)))
 
 
+FigurePair = Tuple[crossval.Figure, crossval.Figure]  # (model, baseline) on one group
+
+
+def pivot_model(params: FishParams, duration: float = 4.0, damping: Optional[float] = None
+                ) -> crossval.FitPredict:
+    """Stage (a) as a :data:`tuna_sim.crossval.FitPredict`: (turntable inertia, bearing
+    damping; damping held at ``damping`` if given) refitted on the training cells of
+    Table II, swing factors at the held-out cells."""
+    def fit_predict(train: np.ndarray, test: np.ndarray
+                    ) -> Tuple[np.ndarray, Tuple[float, ...]]:
+        x, res, _ = fit_pivot(params, duration, train, damping)
+        if np.array_equal(train, test):
+            return res + table2_array()[train], tuple(x)
+        return swing_cells(with_pivot(params, *x), cells_of(test), duration), tuple(x)
+    return fit_predict
+
+
+def prototype_model(params: FishParams, x0: Sequence[float] = PROTO_START,
+                    coulomb: Optional[float] = None) -> crossval.FitPredict:
+    """Stage (d) as a :data:`tuna_sim.crossval.FitPredict`: the joint (k0 scale, viscous,
+    Coulomb; Coulomb held at ``coulomb`` if given) refitted from ``x0`` on the training cells
+    of Table III, tank-trial speeds at the held-out cells."""
+    def fit_predict(train: np.ndarray, test: np.ndarray
+                    ) -> Tuple[np.ndarray, Tuple[float, ...]]:
+        x, res, _ = fit_prototype(params, x0, train, coulomb)
+        if np.array_equal(train, test):
+            return res + table3_array()[train], tuple(x)
+        return table3_prototype_cells(with_joint(params, *x), cells_of(test)), tuple(x)
+    return fit_predict
+
+
+def _show_fold(fold: crossval.Fold) -> None:
+    print('    %-18s params %-30s held-out errors %s' % (
+        fold.split.name, ' '.join('%.4g' % p for p in fold.params),
+        ' '.join('%+.3f' % e for e in fold.errors)))
+
+
+def crossvalidate(name: str, target: np.ndarray, model: crossval.FitPredict,
+                  baseline: crossval.FitPredict, baseline_name: str,
+                  splits: Sequence[crossval.Split]) -> Dict[str, FigurePair]:
+    """Cross-validate ``model`` and ``baseline`` on ``target`` over ``splits``; prints each
+    fold and returns {group: (model figure, baseline figure)}."""
+    print('%s, model (refitted per split):' % name)
+    t0 = time.perf_counter()
+    fm = crossval.cross_validate(target, splits, model, _show_fold)
+    print('  (%.0f s)\n%s, %s:' % (time.perf_counter() - t0, name, baseline_name))
+    fb = crossval.cross_validate(target, splits, baseline, _show_fold)
+    return {g: (fm[g], fb[g]) for g in fm}
+
+
+def _show_figures(name: str, figs: Dict[str, FigurePair], baseline_name: str) -> None:
+    print('%s: MAE (max |error|) on the held-out cells, model vs %s:' % (name, baseline_name))
+    for g, (m, b) in figs.items():
+        label = 'in-sample (fitted cells)' if g == crossval.IN_SAMPLE else g
+        print('  %-24s %2d cells  model %.4f (%.3f)  %s %.4f (%.3f)  %s'
+              % (label, m.cells, m.mae, m.max_error, baseline_name, b.mae, b.max_error,
+                 'model better' if m.mae < b.mae else 'baseline better'))
+    lo, hi = crossval.parameter_spread({g: m for g, (m, _) in figs.items()})
+    print('  model parameters over the out-of-sample fits: %s'
+          % ', '.join('%.4g .. %.4g' % (a, b) for a, b in zip(lo, hi)))
+
+
+def run_crossval(params: FishParams, pivot_duration: float, free: bool = False) -> None:
+    """``--crossval``: Table II (stage a) and Table III (stage d) refitted on each split of
+    :func:`tuna_sim.crossval.table_splits`, beside the one-parameter rules; ``free``: also
+    with the held parameters (damping, Coulomb) refitted."""
+    splits = crossval.table_splits(sorted(TABLE3), LAGS)
+    out = []
+    for held in (True, False) if free else (True,):
+        tag = ('damping held at %g N m s/rad' % DAMPING_HELD if held
+               else 'inertia and damping fitted')
+        print('== out-of-sample checks: Table II (pivot fit, %s, %.1f s runs) vs the constant '
+              'swing factor ==' % (tag, pivot_duration))
+        model = pivot_model(params, pivot_duration, DAMPING_HELD if held else None)
+        out.append(('Table II (swing factor; %s)' % tag, 'constant', crossvalidate(
+            'Table II', table2_array(), model, crossval.constant_rule(table2_array()),
+            'constant', splits)))
+    for held in (True, False) if free else (True,):
+        tag = ('Coulomb held at %g N m' % COULOMB_HELD if held
+               else 'k0, viscous and Coulomb fitted')
+        print('\n== out-of-sample checks: Table III (joint fit, %s, tank trials) vs the '
+              'scaling law v = s f ==' % tag)
+        model = prototype_model(params, coulomb=COULOMB_HELD if held else None)
+        out.append(('Table III (m/s; %s)' % tag, 'scaling law', crossvalidate(
+            'Table III', table3_array(), model,
+            crossval.scaling_law(table3_array(), sorted(TABLE3)), 'scaling law', splits)))
+    print()
+    for name, baseline_name, figs in out:
+        _show_figures(name, figs, baseline_name)
+
+
+# --identify: the values each poorly determined parameter is held at (all 12 cells refitted
+# for the others), and the starts of the three-parameter joint fit.
+DAMPING_PROFILE = (0.0, 0.005, 0.01, 0.0215, 0.04, 0.07, 0.1)       # N m s/rad
+COULOMB_PROFILE = (0.0, 0.0034, 0.01, 0.02, 0.04, 0.07, 0.1)        # N m
+K0_PROFILE = (1.3, 1.45, 1.6, 1.6768, 1.75, 1.9)                    # x 0.15 N m/A
+PROTO_STARTS = (PROTO_START, (1.46, 0.092, 0.05), (1.0, 0.03, 0.01), (1.2, 0.05, 0.08))
+
+
+def _scores(z: np.ndarray) -> str:
+    return 'MAE %.4f, RMS %.4f' % (float(np.mean(np.abs(z))), float(np.sqrt(np.mean(z * z))))
+
+
+def run_identify(params: FishParams, pivot_duration: float) -> None:
+    """``--identify``: how well the 12 cells of Table II / III determine each parameter of
+    stages (a) and (d): the in-sample MAE with one parameter held at a range of values and
+    the others refitted (a profile), and the three-parameter joint fit from several starts."""
+    print('== identifiability: Table II, bearing damping held, turntable inertia refitted '
+          '(%.1f s runs) ==' % pivot_duration)
+    for c in DAMPING_PROFILE:
+        x, r, n = fit_pivot(params, pivot_duration, damping=c)
+        print('  damping %.4f N m s/rad: inertia %.5f kg m^2, %s (%d evaluations)'
+              % (c, x[0], _scores(r), n))
+    print('\n== identifiability: Table III, Coulomb held, (k0 scale, viscous) refitted ==')
+    for c in COULOMB_PROFILE:
+        x, r, n = fit_prototype(params, coulomb=c)
+        print('  Coulomb %.4f N m: k0 x %.4f, viscous %.4f N m s/rad, %s (%d evaluations)'
+              % (c, x[0], x[1], _scores(r), n))
+    print('\n== identifiability: Table III, Coulomb held at %g N m and k0 held, viscous '
+          'refitted ==' % COULOMB_HELD)
+    for k in K0_PROFILE:
+        x, r, n = fit_prototype(params, coulomb=COULOMB_HELD, k0_scale=k)
+        print('  k0 x %.4f: viscous %.4f N m s/rad, %s (%d evaluations)'
+              % (k, x[1], _scores(r), n))
+    print('\n== identifiability: Table III, all three joint parameters from several starts ==')
+    for x0 in PROTO_STARTS:
+        x, r, n = fit_prototype(params, x0)
+        print('  from %s: k0 x %.4f, viscous %.4f, Coulomb %.4f, %s (%d evaluations)'
+              % (x0, x[0], x[1], x[2], _scores(r), n))
+
+
 def _show(name: str, z: np.ndarray, ref: np.ndarray) -> None:
     print('%s (rows 1, 3 Hz; columns %s pi):' % (name, ', '.join('%g' % a for a in LAGS)))
     for row in z:
@@ -318,6 +529,16 @@ def main() -> int:
     ap.add_argument('--table3-fit', action='store_true',
                     help='also fit the joint friction and coil constant to Table III with the '
                     "prototype's drive (stage d)")
+    ap.add_argument('--crossval', action='store_true',
+                    help='only the out-of-sample checks: Table II and III refitted on each '
+                    'split (1 Hz -> 3 Hz, 3 Hz -> 1 Hz, leave one lag out) beside the '
+                    'one-parameter rules, from the stored defaults')
+    ap.add_argument('--crossval-free', action='store_true',
+                    help='with --crossval: also refit the held parameters on each split')
+    ap.add_argument('--identify', action='store_true',
+                    help='only the identifiability checks: profiles of the bearing damping '
+                    '(Table II) and the Coulomb term (Table III), and the joint fit from '
+                    'several starts')
     ap.add_argument('--table3-held', action='store_true',
                     help='also fit the fluid to Table III with the gait held, at three Fig. 17 '
                     'targets (report only)')
@@ -325,6 +546,13 @@ def main() -> int:
     pdur = 3.0 if a.quick else a.pivot_duration
     t_start = time.perf_counter()
     defaults = FishParams()
+    if a.crossval or a.identify:
+        if a.identify:
+            run_identify(defaults, pdur)
+        if a.crossval:
+            run_crossval(defaults, pdur, a.crossval_free)
+        print('\nruntime %.1f s' % (time.perf_counter() - t_start))
+        return 0
     base = uncalibrated(defaults)
     ref2 = table2_array()
 
@@ -333,9 +561,9 @@ def main() -> int:
     _show('stored defaults (I_t = %g, c = %g)' % (defaults.pivot.inertia,
                                                   defaults.pivot.damping),
           swing_table(defaults, pdur), ref2)
-    xp, rp, nfp = fit_pivot(base, pdur)
-    print('fitted: turntable inertia I_t = %.5f kg m^2, bearing damping c = %.5f N m s/rad '
-          '(%d evaluations)' % (xp[0], xp[1], nfp))
+    xp, rp, nfp = fit_pivot(base, pdur, damping=DAMPING_HELD)
+    print('fitted: turntable inertia I_t = %.5f kg m^2 (bearing damping held at c = %.5f '
+          'N m s/rad; %d evaluations)' % (xp[0], xp[1], nfp))
     print('residuals (model - paper): %s' % np.array2string(rp.reshape(2, 6), precision=3))
     fitted = with_pivot(base, xp[0], xp[1])
     _show('after', swing_table(fitted, pdur), ref2)
@@ -380,10 +608,11 @@ def main() -> int:
         _show('stored joint (k0 %.4f, b %.4f, Coulomb %.4f)'
               % (defaults.joint.k0, defaults.joint.viscous, defaults.joint.coulomb),
               table3_prototype(fitted), ref3)
-        xj, rj, nfj = fit_prototype(fitted)
-        print('fitted: k0 x %.4f (%.4f N m/A), viscous %.4f N m s/rad, Coulomb %.4f N m (%d '
-              'evaluations; bounds %s .. %s)' % (xj[0], xj[0] * EARLIER_JOINT[0], xj[1], xj[2],
-                                                 nfj, PROTO_BOUNDS[0], PROTO_BOUNDS[1]))
+        xj, rj, nfj = fit_prototype(fitted, coulomb=COULOMB_HELD)
+        print('fitted: k0 x %.4f (%.4f N m/A), viscous %.4f N m s/rad (Coulomb held at %.4f '
+              'N m; %d evaluations; bounds %s .. %s)'
+              % (xj[0], xj[0] * EARLIER_JOINT[0], xj[1], xj[2], nfj, PROTO_BOUNDS[0][:2],
+                 PROTO_BOUNDS[1][:2]))
         _show('after (tank trials)', rj.reshape(ref3.shape) + ref3, ref3)
         _show('after (second half of 10 s)',
               table3_prototype(with_joint(fitted, *xj), column='speed_mps'), ref3)
