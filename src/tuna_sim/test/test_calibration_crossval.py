@@ -9,7 +9,7 @@ Every fit here is run (nothing stored but the expected levels). The figures, mea
     model (inertia)    0.0340     0.0314     0.0413     0.0390
     constant rule      0.0261     0.0250     0.0289     0.0295
   Table III, m/s
-    model (k0, b)      0.0137     0.1129     0.0079     0.0161
+    model (k0, b)      0.0137     0.1129     0.0079     0.0160
     scaling law        0.0107     0.0478     0.0159     0.0111
 
 Each level is asserted within about a factor 1.5 (an order-of-magnitude regression fails),
@@ -95,15 +95,15 @@ def test_table3_out_of_sample_against_the_scaling_law(cal) -> None:
     got = {g: (round(model[g].mae, 4), round(rule[g].mae, 4)) for g in model}
     print('\nTable III MAE (model, scaling law): %s\nparams %s'
           % (got, [fd.params for fig in model.values() for fd in fig.folds]))
-    # Measured: model 0.1129 / 0.0079 / 0.0265 (the fold), scaling law 0.0478 / 0.0159 /
-    # 0.0165.
+    # Measured: model 0.1129 / 0.0079 / 0.0264 (the fold), scaling law 0.0478 / 0.0159 /
+    # 0.0164.
     up, down, edge = model['1 Hz -> 3 Hz'], model['3 Hz -> 1 Hz'], model[crossval.LEAVE_LAG_OUT]
     assert 0.07 < up.mae < 0.17
     assert 0.004 < down.mae < 0.012
     assert 0.017 < edge.mae < 0.04 and edge.cells == 2
     assert rule['1 Hz -> 3 Hz'].mae == pytest.approx(0.0478, abs=1e-4)
     assert rule['3 Hz -> 1 Hz'].mae == pytest.approx(0.0159, abs=1e-4)
-    assert rule[crossval.LEAVE_LAG_OUT].mae == pytest.approx(0.0165, abs=1e-4)
+    assert rule[crossval.LEAVE_LAG_OUT].mae == pytest.approx(0.01645, abs=1e-4)
     # Extrapolating up in frequency the model loses to the scaling law by more than 2x: the
     # 1 Hz row asks for a coil far weaker than the 12-cell fit's (k0 x 1.63).
     assert up.mae > 2.0 * rule['1 Hz -> 3 Hz'].mae

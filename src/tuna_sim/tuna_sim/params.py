@@ -287,8 +287,11 @@ class EMJointParams:
     estimate (k0 0.15, b 0.002, tau_c 0.005) it ends at k0 = 0.25152 N m/A (x 1.68: more
     turns or a stronger gap field than the estimate), b = 0.0734 N m s/rad (the joints swing
     under the body's skin and seals, in water) and tau_c = 0.0034 N m, with Table III MAE
-    0.014 m/s (0.040 before). tau_c is poorly determined: other starts end at 0.001-0.043
-    N m (with k0 x 1.62-1.68, b 0.060-0.074) within 0.0003 m/s of the same MAE. With that
+    0.014 m/s (0.040 before). The 12 cells do not determine tau_c (RMS 0.0185-0.0188 m/s
+    for any tau_c in 0 .. 0.1 N m with k0 and b refitted; four starts end at 0.012-0.064
+    N m), so the fit now holds it at this value; nor k0 from above (k0 x 1.45 .. 2.0 give
+    RMS 0.0185 with b refitted: b 0.069-0.073). ``calibrate_sim.py --identify`` measures
+    this, ``--crossval`` the fit out of sample (docs/status.md). With that
     drive the joint amplitudes fall with frequency (joint 1: 0.25 rad at 1 Hz, 0.17 at
     3 Hz, 0.05 at 5 Hz, commanded 0.26) and the phase
     lags shrink (0.28 -> 0.22 pi), as the paper reports for the prototype; the closed loop
@@ -361,6 +364,9 @@ class PivotParams:
     inertia 0 .. 0.05 kg m^2, damping 0 .. 0.1 N m s/rad): MAE 0.034, max error 0.079
     (free pivot: 0.70-0.83, MAE 0.37). 0.009 kg m^2 is a 1 kg disc of 0.27 m diameter.
     The model's swing factor rises with phase lag (0.35 -> 0.39), the paper's does not.
+    The 12 cells do not determine the damping (MAE 0.0335-0.0340 for 0 .. 0.0215 N m s/rad
+    with the inertia refitted, 0.036 at 0.04), so the fit now holds it at this value; the
+    inertia is determined (0.0090-0.0093 kg m^2 over that range).
     """
 
     damping: float = 0.0215
