@@ -39,34 +39,40 @@ def _nodes_left(run_dir):
 @pytest.fixture(scope='module')
 def live_run(runs_dir):
     """`tuna run --duration 0`, changed from outside while it swims, then `tuna stop`: the
-    commands' outputs and the run folder. Realtime, so that the wall-time waits between the
-    commands are simulated time too (a lockstep graph on a loaded CI machine had reached only
-    0.63 s when the first change came)."""
+    commands' outputs and the run folder. The waits between the commands are in simulated
+    time, read with `tuna topic echo /clock` (a lockstep graph on a loaded CI machine had
+    reached only 0.63 s after 3 s of wall time; realtime on a loaded machine servoes worse)."""
     domain = next_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     run_dir = os.path.join(runs_dir, 'live')
     proc = subprocess.Popen(
         [os.path.join(ROOT, 'tuna'), 'run', '--duration', '0', '--name', 'live',
-         '--runs-dir', str(runs_dir), '--no-status', '--timing', 'realtime'],
+         '--runs-dir', str(runs_dir), '--no-status'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     out = {}
+    live = ('--domain-id', domain, '--timeout', 20)
+
+    def sim_time() -> float:
+        p = tuna('topic', 'echo', '/clock', '--once', *live, check=False, env=env)
+        c = yaml.safe_load(p.stdout.split('---')[0]) if p.returncode == 0 else None
+        return c['clock']['sec'] + c['clock']['nanosec'] * 1e-9 if c else -1.0
+
+    def wait_until(t: float) -> None:
+        deadline = time.time() + 180
+        while sim_time() < t:
+            assert time.time() < deadline and proc.poll() is None, f'the run did not reach {t} s'
+            time.sleep(0.2)
+
     try:
-        live = ('--domain-id', domain, '--timeout', 20)
-        # Until the run has swum 1.5 s (the recording exists long before the start).
-        deadline = time.time() + 120
-        while True:
-            assert time.time() < deadline and proc.poll() is None, 'the run did not start'
-            p = tuna('topic', 'echo', '/clock', '--once', *live, check=False, env=env)
-            c = yaml.safe_load(p.stdout.split('---')[0]) if p.returncode == 0 else None
-            if c and c['clock']['sec'] + c['clock']['nanosec'] * 1e-9 >= 1.5:
-                break
+        wait_until(1.5)   # the recording exists long before the start
         out['gait'] = tuna('gait', '--frequency', 2.0, *live, check=False, env=env)
+        changed = sim_time()
         # Refusals: the cpg's own check of the merged gait, and a parameter's range.
         out['offset'] = tuna('gait', '--offsets', '0.4,0,0', *live, check=False, env=env)
         out['range'] = tuna('gait', '--frequency', 9, *live, check=False, env=env)
-        time.sleep(4.0)
+        wait_until(changed + 4.0)
         out['heading'] = tuna('heading', 0.2, *live, check=False, env=env)
-        time.sleep(2.0)
+        wait_until(sim_time() + 2.0)
         out['stop'] = tuna('stop', *live, check=False, env=env, timeout=180)
         out['run'] = proc.communicate(timeout=120)
     finally:
