@@ -14,12 +14,12 @@ its reason and exit code 2, as node_main does for one node. Ctrl-C or SIGTERM: e
 """
 
 import argparse
+import functools
 import importlib
 import sys
 from typing import List, Optional, Tuple
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from tuna_common.node_main import spin_nodes
 
 
 def parse_members(items: List[str]) -> List[Tuple[str, str, str]]:
@@ -43,42 +43,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog='compose', description=__doc__.split('\n\n')[0])
     ap.add_argument('members', nargs='+', metavar='NAME=MODULE:CLASS')
     a = ap.parse_args(argv)
-    members = parse_members(a.members)
-    rclpy.init(args=['compose'])   # its signal handler ends the spin on Ctrl-C and SIGTERM
-    nodes = []
-    code = 0
-    executor = SingleThreadedExecutor()
-    try:
-        for name, module, cls in members:
-            factory = getattr(importlib.import_module(module), cls)
-            try:
-                node = factory(cli_args=['--ros-args', *ros_args, '-r', f'__node:={name}'],
-                               use_global_arguments=False)
-            except (ValueError, rclpy.exceptions.InvalidParameterValueException) as exc:
-                print(f'error: {name}: {exc}', file=sys.stderr)
-                code = 2
-                return code
-            nodes.append(node)
-            executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:   # a node ending itself with its reason (a refused board)
-        print(f'error: {exc}', file=sys.stderr)
-        code = 2
-    except RuntimeError:
-        if rclpy.ok():
-            raise
-    finally:
-        for node in nodes:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
-        executor.shutdown(timeout_sec=1.0)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    factories = []
+    for name, module, cls in parse_members(a.members):
+        node_class = getattr(importlib.import_module(module), cls)
+        factories.append((name, functools.partial(
+            node_class, cli_args=['--ros-args', *ros_args, '-r', f'__node:={name}'],
+            use_global_arguments=False)))
+    return spin_nodes(factories, ['compose'])
 
 
 if __name__ == '__main__':
