@@ -618,7 +618,7 @@ class Run:
     def _arm_bridge(self, node, rclpy) -> None:
         """hbridge: configure the bridge (port, handshake, the board's configuration), then
         activate it (armed): a manager's transitions, as ros2_control's for its hardware."""
-        from .lifecycle import BRIDGE, Lifecycle
+        from .lifecycle import BRIDGE, PATHS, Lifecycle
 
         def spin(dt: float) -> None:
             rclpy.spin_once(node, timeout_sec=dt)
@@ -628,7 +628,7 @@ class Run:
         try:
             if not lc.ready(WAIT_GRAPH_S):
                 raise RunFailed('the bridge offers no lifecycle services')
-            for label in ('configure', 'activate'):
+            for label in PATHS[('unconfigured', 'active')]:
                 ok = lc.change(label, LIFECYCLE_S)
                 if not ok:
                     spin(0.5)

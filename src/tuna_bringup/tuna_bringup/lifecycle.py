@@ -14,6 +14,12 @@ from typing import Callable, Optional, Tuple
 TRANSITIONS = ('configure', 'activate', 'deactivate', 'cleanup', 'shutdown')
 BRIDGE = 'hbridge'
 TRANSITION_WAIT_S = 20.0   # a configure waits for the board's handshake (configure_timeout)
+# (from state, goal) -> the transitions that take a node there, as the lifecycle's state machine.
+PATHS = {('unconfigured', 'active'): ('configure', 'activate'),
+         ('inactive', 'active'): ('activate',),
+         ('active', 'inactive'): ('deactivate',)}
+GOAL_MEANS = {'active': 'armed', 'inactive': 'disarmed, coils off'}
+WHY_REFUSED = {'configure': ' (the port or the board: see its /diagnostics)'}
 
 
 def wait_future(fut, timeout: float, spin: Optional[Callable[[float], None]]) -> bool:
@@ -66,35 +72,33 @@ class Lifecycle:
             return None
         return bool(fut.result().success)
 
+    def goto(self, goal: str, timeout: float) -> Tuple[bool, str]:
+        """Take the transitions from the current state to ``goal`` ('active' or 'inactive',
+        by :data:`PATHS`): (done, what happened)."""
+        st = self.state(timeout)
+        if st is None:
+            return False, f'{self.target} does not answer get_state'
+        if st[0] == goal:
+            return True, f'already {goal} ({GOAL_MEANS[goal]})'
+        path = PATHS.get((st[0], goal))
+        if path is None:
+            if goal == 'inactive':   # nothing armed to disarm
+                return True, f'not armed (state {st[0]})'
+            return False, f'cannot reach {goal} from state {st[0]}'
+        for label in path:
+            ok = self.change(label, timeout)
+            if not ok:
+                return False, (f'{label} ' + ('refused' if ok is False else 'not answered')
+                               + WHY_REFUSED.get(label, ''))
+        return True, f'{goal} ({GOAL_MEANS[goal]})'
+
     def arm(self, timeout: float) -> Tuple[bool, str]:
         """configure if unconfigured, then activate: (done, what happened)."""
-        st = self.state(timeout)
-        if st is None:
-            return False, f'{self.target} does not answer get_state'
-        if st[0] == 'active':
-            return True, 'already active (armed)'
-        if st[0] == 'unconfigured':
-            ok = self.change('configure', timeout)
-            if not ok:
-                return False, ('configure ' + ('refused' if ok is False else 'not answered')
-                               + ' (the port or the board: see its /diagnostics)')
-        elif st[0] != 'inactive':
-            return False, f'cannot arm from state {st[0]}'
-        ok = self.change('activate', timeout)
-        if not ok:
-            return False, 'activate ' + ('refused' if ok is False else 'not answered')
-        return True, 'active (armed)'
+        return self.goto('active', timeout)
 
     def disarm(self, timeout: float) -> Tuple[bool, str]:
-        st = self.state(timeout)
-        if st is None:
-            return False, f'{self.target} does not answer get_state'
-        if st[0] != 'active':
-            return True, f'not armed (state {st[0]})'
-        ok = self.change('deactivate', timeout)
-        if not ok:
-            return False, 'deactivate ' + ('refused' if ok is False else 'not answered')
-        return True, 'inactive (disarmed, coils off)'
+        """deactivate if active; any other state is already disarmed."""
+        return self.goto('inactive', timeout)
 
     def close(self) -> None:
         self.node.destroy_client(self._get)
