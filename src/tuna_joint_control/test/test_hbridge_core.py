@@ -4,6 +4,7 @@
 import math
 
 import pytest
+from tuna_joint_control import hbridge as hb
 from tuna_joint_control import protocol as p
 from tuna_joint_control.hbridge import (Calibration, CommandGuard, Handshake, Lockstep,
                                         telemetry_problem)
@@ -189,3 +190,41 @@ def test_lockstep_without_ground_truth_and_its_end():
     ls2 = Lockstep(CommandGuard(13.5, armed=True), truth=False)
     ls2.take(_tel(2 ** 32 - 10_000))
     assert ls2.take(_tel(0))[1].t_ns == 2 ** 32 * 1000
+
+
+def test_arming_disarms_on_a_fault_and_rearms_after_the_delay_when_ready():
+    a = hb.Arming('unconfigured', rearm=True, rearm_delay=0.5, backoff=1.0)
+    assert a.next('inactive', 0.0, True) is None   # no goal, no fault: a manager decides
+    assert not a.fault('inactive', 1.0)            # nothing armed to disarm
+    assert a.fault('active', 1.0)
+    assert a.next('inactive', 1.4, True) is None   # before the delay
+    assert a.next('inactive', 1.6, False) is None  # the board not ready
+    assert a.next('inactive', 1.6, True) == ('activate', 'rearm')
+    a.cleared()                                     # armed again
+    assert a.next('inactive', 9.0, True) is None
+
+
+def test_arming_without_rearm_and_a_disarm_by_hand_stay_disarmed():
+    a = hb.Arming('unconfigured', rearm=False, rearm_delay=0.5, backoff=1.0)
+    assert a.fault('active', 1.0)
+    assert a.next('inactive', 5.0, True) is None
+    b = hb.Arming('unconfigured', rearm=True, rearm_delay=0.5, backoff=1.0)
+    assert b.fault('active', 1.0)
+    b.cleared()                                     # tuna disarm while the re-arm waited
+    assert b.next('inactive', 5.0, True) is None
+
+
+def test_arming_reaches_its_initial_state_then_leaves_it_to_a_manager():
+    a = hb.Arming('active', rearm=False, rearm_delay=0.5, backoff=1.0)
+    assert a.next('unconfigured', 0.0, False) == ('configure', 'initial')
+    a.failed('configure', 0.0)
+    assert a.next('unconfigured', 0.9, False) is None   # waits the backoff
+    assert a.next('unconfigured', 1.0, False) == ('configure', 'initial')
+    assert a.next('inactive', 1.1, False) is None       # configured, no telemetry yet
+    assert a.next('inactive', 1.2, True) == ('activate', 'initial')
+    assert a.next('active', 1.3, True) is None          # reached
+    assert a.next('inactive', 2.0, True) is None        # a manager disarmed it: it stays
+    i = hb.Arming('inactive', rearm=False, rearm_delay=0.5, backoff=1.0)
+    assert i.next('inactive', 0.0, True) is None
+    with pytest.raises(ValueError, match='initial state'):
+        hb.Arming('armed', rearm=False, rearm_delay=0.5, backoff=1.0)

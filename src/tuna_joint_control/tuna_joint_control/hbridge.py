@@ -203,6 +203,60 @@ class CommandGuard:
         return p.CoilCommand(tuple(volts), tuple(enable), max(modes) if modes else 0)
 
 
+# The lifecycle states a bridge can be asked to reach by itself at start (initial_state).
+INITIAL_STATES = ('unconfigured', 'inactive', 'active')
+
+
+class Arming:
+    """The bridge's own lifecycle decisions (a manager, the launcher or ``tuna arm``, takes
+    every other transition). Times are the caller's monotonic seconds.
+
+    - A fault while active disarms: :meth:`fault` says whether to deactivate. With ``rearm``,
+      :meth:`next` then asks for 'activate' once the node is inactive, ``rearm_delay`` s after
+      the fault, with the board ready. A disarm on request (:meth:`cleared`) is not undone.
+    - ``goal`` (the node's initial_state): 'configure' while unconfigured (again ``backoff``
+      s after a failed one), then 'activate' once inactive and ready; dropped once reached,
+      after which a manager decides.
+    """
+
+    def __init__(self, goal: str, rearm: bool, rearm_delay: float, backoff: float) -> None:
+        if goal not in INITIAL_STATES:
+            raise ValueError(f'initial state {goal!r}: one of {", ".join(INITIAL_STATES)}')
+        self.goal = None if goal == 'unconfigured' else goal
+        self.rearm, self.rearm_delay, self.backoff = rearm, rearm_delay, backoff
+        self.fault_at: Optional[float] = None   # the disarm a re-arm is pending for
+        self.configure_at = 0.0
+
+    def fault(self, state: str, now: float) -> bool:
+        """A fault at ``now``: True if the node is armed and must disarm."""
+        if state != 'active':
+            return False
+        self.fault_at = now if self.rearm else None
+        return True
+
+    def cleared(self) -> None:
+        """Armed, or disarmed on request: no re-arm pending."""
+        self.fault_at = None
+
+    def next(self, state: str, now: float, ready: bool) -> Optional[Tuple[str, str]]:
+        """The transition to take now and why ('rearm' or 'initial'), or None."""
+        if self.goal is not None and state == self.goal:
+            self.goal = None
+        if (self.fault_at is not None and state == 'inactive' and ready
+                and now - self.fault_at >= self.rearm_delay):
+            return 'activate', 'rearm'
+        if self.goal is not None and state == 'unconfigured' and now >= self.configure_at:
+            return 'configure', 'initial'
+        if self.goal == 'active' and state == 'inactive' and ready:
+            return 'activate', 'initial'
+        return None
+
+    def failed(self, transition: str, now: float) -> None:
+        """A transition :meth:`next` asked for failed: a configure waits ``backoff`` s."""
+        if transition == 'configure':
+            self.configure_at = now + self.backoff
+
+
 V1_FRAMES_TO_REFUSE = 3   # valid v1 frames in one connection that identify a v1 board
 
 

@@ -32,10 +32,11 @@ cleanup and shutdown close the port. While armed, a fault disarms (the node deac
 itself): the link lost (on wall time: in lockstep board time stands still while the link is
 down), the board's watchdog (its ERROR frame, or the WATCHDOG status flag rising in its
 telemetry: the ERROR may have gone into the silence that tripped it) or over-current report,
-a board that restarted (a HELLO of a new session: the board is configured again at once). With rearm_after_fault it arms again
-rearm_delay after the board is back and configured; a disarm by hand (``tuna disarm``) stays.
-initial_state makes the node take those transitions itself at start (retrying configure);
-the launcher leaves it unconfigured and drives them.
+a board that restarted (a HELLO of a new session: the board is configured again at once).
+With rearm_after_fault it arms again rearm_delay after the board is back and configured; a
+disarm by hand (``tuna disarm``) stays. initial_state makes the node take those transitions
+itself at start (configure again after a failed one); the launcher leaves it unconfigured and
+drives them. Those decisions are :class:`hbridge.Arming`'s.
 
 Measurements beyond the joint angles: coil currents and the board's status flags on
 coil_state (tuna_msgs/CoilState) with every telemetry frame, the bus voltage on battery
@@ -79,14 +80,14 @@ from tuna_msgs.msg import CoilCommand, CoilState
 
 from . import protocol as p
 from .measurements import battery_state, BATTERY_RATE_HZ, coil_state
-from .hbridge import (Calibration, CommandGuard, DEFAULT_TIMING, Handshake, Lockstep,
-                      PeerRefused, REARM_AFTER_FAULT, telemetry_problem, TIMINGS)
+from .hbridge import (Arming, Calibration, CommandGuard, DEFAULT_TIMING, Handshake,
+                      INITIAL_STATES, Lockstep, PeerRefused, REARM_AFTER_FAULT,
+                      telemetry_problem, TIMINGS)
 
 HEARTBEAT_PERIOD_S = 0.1
 CONFIG_RETRY_S = 0.5
 STALL_REPORT_S = 2.0   # lockstep: a step unanswered this long (wall time) is reported
 TELEMETRY_FRESH_S = 0.5   # telemetry older than this (wall time): the link is not up
-INITIAL_STATES = ('unconfigured', 'inactive', 'active')
 AGE_WINDOW = 30_000   # coil-command ages kept for the latency figures (100 s of 3 joints)
 OK, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -237,10 +238,8 @@ class HBridgeNode(LifecycleNode):
         self.disarm_reason = ''
         self.disarms = 0
         self.rearms = 0
-        self._fault_at: Optional[float] = None   # wall time of the disarm to re-arm after
+        self.arming = Arming(self.initial_state, self.rearm, self.rearm_delay, self.backoff_max)
         self._for_fault = False
-        self._goal = INITIAL_STATES.index(self.initial_state)
-        self._next_configure = 0.0
 
         wall = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.01, self.cmd_timeout / 10.0), self._on_tick, clock=wall)
@@ -290,7 +289,7 @@ class HBridgeNode(LifecycleNode):
         self.lifecycle = 'active'
         if self.last_fault.startswith('activate refused'):
             self.last_fault = ''
-        self._fault_at = None
+        self.arming.cleared()
         self.get_logger().info('armed: coil commands reach the board')
         return OK
 
@@ -299,7 +298,7 @@ class HBridgeNode(LifecycleNode):
         self._coils_off()
         self.lifecycle = 'inactive'
         if not self._for_fault:
-            self._fault_at = None   # a disarm by hand is not undone by the re-arm
+            self.arming.cleared()   # a disarm by hand is not undone by the re-arm
             self.disarm_reason = 'on request (arm it with tuna arm)'
         self.get_logger().info('disarmed: coils off')
         return OK
@@ -348,7 +347,7 @@ class HBridgeNode(LifecycleNode):
     def _lifecycle_tick(self, now: float) -> None:
         """Faults disarm; the re-arm after one; the transitions initial_state asks for."""
         fault, self.fault = self.fault, None
-        if fault and self.lifecycle == 'active':
+        if fault and self.arming.fault(self.lifecycle, now):
             self.disarms += 1
             self.last_fault = self.disarm_reason = fault
             self.get_logger().error(f'disarmed: {fault}')
@@ -357,19 +356,17 @@ class HBridgeNode(LifecycleNode):
                 self.trigger_deactivate()
             finally:
                 self._for_fault = False
-            self._fault_at = now if self.rearm else None
-        if (self._fault_at is not None and self.lifecycle == 'inactive'
-                and now - self._fault_at >= self.rearm_delay and not self._not_ready()):
-            if self.trigger_activate() == OK:
+        step = self.arming.next(self.lifecycle, now, not self._not_ready())
+        if step is None:
+            return
+        transition, why = step
+        trigger = self.trigger_configure if transition == 'configure' else self.trigger_activate
+        if trigger() == OK:
+            if why == 'rearm':
                 self.rearms += 1
                 self.get_logger().warn(f'armed again after: {self.last_fault}')
-        if self._goal >= 1 and self.lifecycle == 'unconfigured' and now >= self._next_configure:
-            if self.trigger_configure() != OK and not self.refused:
-                self._next_configure = time.monotonic() + self.backoff_max
-        if self._goal == 2 and self.lifecycle == 'inactive' and not self._not_ready():
-            self.trigger_activate()
-        if self._goal and self.lifecycle == INITIAL_STATES[self._goal]:
-            self._goal = 0   # reached: from now on a manager decides
+        elif not self.refused:
+            self.arming.failed(transition, now)
 
     # ------------------------------------------------------------------ commands (executor)
     def _on_command(self, joint: int, msg: CoilCommand) -> None:
