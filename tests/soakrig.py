@@ -3,72 +3,26 @@ recording's size and the link's counters, sampled while `tuna run --backend hbri
 a repeating fault campaign (emulator --faults, repeat, times from the emulator's start). Used
 by bench/bench_soak.py (an hour by default) and tests/test_soak.py (two minutes).
 
-Sampled from /proc (no psutil in requirements.txt): VmRSS of /proc/PID/status (bytes), the
-entries of /proc/PID/fd, utime + stime of /proc/PID/stat (s, CPU time used). Growth per hour
-is the least-squares slope over the samples after the warm-up, times 3600.
+Sampled from /proc (tests/procs.py). Growth per hour is the least-squares slope over the
+samples after the warm-up, times 3600.
 """
 
 import os
-import signal
 import subprocess
 import time
 
 import numpy as np
 
 import faultrig
+from procs import kill_leftovers, node_pids, proc_sample  # noqa: F401 (the rig's API)
 from tuna_sim.emulator import control
 
-CLK_TCK = os.sysconf('SC_CLK_TCK')
 CAMPAIGN = [dict(at=5.0, fault='stall', seconds=0.3), dict(at=12.0, fault='reset'),
             dict(at=19.0, fault='brownout', volts=4.0, seconds=1.0),
             dict(at=26.0, fault='unplug', seconds=0.5),
             dict(at=33.0, fault='corrupt', rate=0.01, seconds=2.0),
             dict(at=40.0, fault='drop', rate=0.05, seconds=1.0)]
 REPEAT_S = 45.0
-
-
-def proc_sample(pid):
-    """(RSS bytes, open fds, CPU s) of a process, None if it is gone."""
-    try:
-        with open(f'/proc/{pid}/status') as f:
-            rss = next(int(line.split()[1]) * 1024 for line in f if line.startswith('VmRSS:'))
-        fds = len(os.listdir(f'/proc/{pid}/fd'))
-        with open(f'/proc/{pid}/stat') as f:
-            fields = f.read().rsplit(')', 1)[1].split()
-        cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK
-    except (OSError, StopIteration, IndexError, ValueError):
-        return None
-    return rss, fds, cpu
-
-
-def node_pids(run_dir):
-    """name -> pid of every node process of a run (its --params-file names the run folder)."""
-    out = {}
-    for pid in os.listdir('/proc'):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f'/proc/{pid}/cmdline', 'rb') as f:
-                args = f.read().decode(errors='replace').split('\0')
-        except OSError:
-            continue
-        if not any(run_dir in a for a in args) or '--ros-args' not in args:
-            continue
-        names = [a.split(':=', 1)[1] for a in args if a.startswith('__node:=')]
-        out[names[0] if names else f'pid{pid}'] = int(pid)
-    return out
-
-
-def kill_leftovers(run_dir):
-    """SIGKILL every node process of the run still there (a failed test's cleanup: the
-    launcher starts the nodes in their own sessions); their names."""
-    left = node_pids(run_dir)
-    for pid in left.values():
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except OSError:
-            pass
-    return sorted(left)
 
 
 def per_hour(t, y):
