@@ -31,7 +31,7 @@ from typing import Tuple
 import numpy as np
 
 try:  # pragma: no cover - depends on the environment
-    from numba import njit
+    from numba import njit, prange
     AVAILABLE = True
 except ImportError:  # pragma: no cover
     AVAILABLE = False
@@ -41,6 +41,8 @@ except ImportError:  # pragma: no cover
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
+
+    prange = range
 
 # error_model 'numpy': a float division by zero gives inf / nan as on the numpy path instead
 # of a check before every division (the kernel runs ~25 % faster; results are unchanged).
@@ -567,6 +569,57 @@ def integrate_command(y, n1, n2, h, n, water, bt, sc, em1, jt1, v1, em2, jt2, v2
     steps with (em2, jt2, v2); as two :func:`integrate` calls."""
     y1 = integrate(y, n1, h, n, water, False, bt, sc, em1, jt1, v1, presc, energy)
     return integrate(y1, n2, h, n, water, False, bt, sc, em2, jt2, v2, presc, energy)
+
+
+def _command_batch(ys, n1, n2, h, n, water, bt, sc, em1, jt1, v1, em2, jt2, v2, presc,
+                   energy, obs):
+    """One control period of many cells (rows of ys, (cells, size)): for each cell c
+    :func:`integrate_command` with its own tables (em1[c], jt1[c], v1[c] held for n1 steps,
+    then em2[c], jt2[c], v2[c] for n2), energy[c] (1,) accumulated, then :func:`observe` of
+    the new state into obs[c] (10,). Returns the new states (ys is not changed). The same
+    per-fish functions as the single-cell path, so each cell's result is the same bit for
+    bit; ``prange`` spreads the cells over numba's threads in :data:`command_batch_parallel`.
+    """
+    cells = ys.shape[0]
+    out = np.empty_like(ys)
+    dummy = np.zeros((1, 3, n))
+    for c in prange(cells):
+        y = integrate_command(ys[c], n1, n2, h, n, water, bt, sc, em1[c], jt1[c], v1[c],
+                              em2[c], jt2[c], v2[c], presc, energy[c])
+        out[c] = y
+        obs[c] = observe(y, n, water, False, bt, sc, dummy[0, 0], dummy[0, 1])
+    return out
+
+
+def _ideal_batch(ys, steps, m, h, n, water, bt, sc, em, jt, presc, energy, obs, fin, nr,
+                 passive):
+    """A whole ideal-joint run of many cells in one call: cell c's prescription presc[c]
+    (2 steps m + 1, 3, n) at every RK4 stage time; per control period (m steps of h s) one
+    :func:`integrate` and one :func:`observe` into obs[c, k] (and the passive fin's angle
+    y[nr - 1] into fin[c, k]); returns the final states. As the single-cell loop of the sweep
+    (tuna_sim.sweep._ideal_kernel_loop), bit for bit."""
+    cells = ys.shape[0]
+    out = np.empty_like(ys)
+    volts = np.zeros(n)
+    for c in prange(cells):
+        y = ys[c].copy()
+        for k in range(steps):
+            a = 2 * k * m
+            y = integrate(y, m, h, n, water, True, bt, sc, em, jt, volts,
+                          presc[c, a:a + 2 * m + 1], energy[c])
+            e = a + 2 * m
+            obs[c, k] = observe(y, n, water, True, bt, sc, presc[c, e, 0], presc[c, e, 1])
+            if passive:
+                fin[c, k] = y[nr - 1]
+        out[c] = y
+    return out
+
+
+# One source, two compilations: serial (one thread) and over numba's thread pool.
+command_batch = njit(**_JIT)(_command_batch)
+command_batch_parallel = njit(parallel=True, **_JIT)(_command_batch)
+ideal_batch = njit(**_JIT)(_ideal_batch)
+ideal_batch_parallel = njit(parallel=True, **_JIT)(_ideal_batch)
 
 
 @njit(**_JIT)

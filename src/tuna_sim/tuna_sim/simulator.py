@@ -338,6 +338,19 @@ class FishSimulator:
                              drive_mode: str, delay: float) -> None:
         # step_command straight on the kernel (the sweep's inner loop): the same two
         # segments as the generic path, without its per-call checks and conversions.
+        n1, n2, em1, jt1, v1, em2, jt2 = self._command_segments(period, voltages, drive_mode,
+                                                                delay)
+        self._y = fastmodel.integrate_command(self._y, n1, n2, self.dt, self.n, self._nb == 3,
+                                              self._k_bt, self._k_sc, em1, jt1, v1, em2, jt2,
+                                              self._volts, self._k_dummy, self._energy)
+        self._k += n1 + n2
+
+    def _command_segments(self, period: float, voltages: Optional[Sequence[float]],
+                          drive_mode: str, delay: float) -> tuple:
+        """The kernel's two segments of a control period (em mode, kernel path): (n1 steps,
+        n2 steps, E, JT and volts held from the previous command, E and JT of the new one);
+        holds the new command (its volts are then ``self._volts``). The caller integrates
+        and advances the step count by n1 + n2 (tuna_sim.batch does so for many cells)."""
         h = self.dt
         n1 = int(round(delay / h))
         n2 = int(round(period / h)) - n1
@@ -348,10 +361,7 @@ class FishSimulator:
         v1 = self._volts
         self._set_command(voltages, drive_mode)
         em2, jt2 = self._kernel_joint_tables()
-        self._y = fastmodel.integrate_command(self._y, n1, n2, h, self.n, self._nb == 3,
-                                              self._k_bt, self._k_sc, em1, jt1, v1, em2, jt2,
-                                              self._volts, self._k_dummy, self._energy)
-        self._k += n1 + n2
+        return n1, n2, em1, jt1, v1, em2, jt2
 
     def _set_command(self, voltages: Optional[Sequence[float]], drive_mode: str) -> None:
         """Hold the bridge command: drive mode and voltages clamped to +-v_bus (None: 0 V)."""

@@ -110,6 +110,14 @@ def _em_stack(cfg: SweepConfig, freq: float, lag: float, n: int) -> ControlStack
                               config=config, rate_hz=cfg.control_rate)
 
 
+def cell_simulator(cfg: SweepConfig) -> FishSimulator:
+    """The simulator of a cell of ``cfg`` at rest (EM joints on cfg's bus voltage)."""
+    params = cfg.params
+    if cfg.joints == 'em':
+        params = replace(params, joint=replace(params.joint, v_bus=cfg.bus_voltage))
+    return FishSimulator(params, joints=cfg.joints, env=cfg.env, seed=cfg.seed, dt=cfg.dt)
+
+
 def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
              ) -> Dict[str, np.ndarray]:
     """Run one cell; returns time series at the control rate: t (s), obs (m, 10) of
@@ -117,10 +125,7 @@ def simulate(frequency_hz: float, phase_lag_pi: float, cfg: SweepConfig
     (rad, zeros for the rigid fin), energy (m,) (J), current (m, n) the bridge currents (A,
     zeros for ideal joints), volts (m, n) the servo commands of each control period (V,
     after the bus clamp; zeros for ideal joints)."""
-    params = cfg.params
-    if cfg.joints == 'em':
-        params = replace(params, joint=replace(params.joint, v_bus=cfg.bus_voltage))
-    sim = FishSimulator(params, joints=cfg.joints, env=cfg.env, seed=cfg.seed, dt=cfg.dt)
+    sim = cell_simulator(cfg)
     n = sim.n
     lag = phase_lag_pi * math.pi
     period = 1.0 / cfg.control_rate
