@@ -1,5 +1,5 @@
-/* Board logic of the tuna H-bridge board (tj_board.h): as src/tuna_sim/tuna_sim/board.py in
- * real time, on integer board time. */
+/* Board logic of the tuna H-bridge board (tj_board.h), on integer board time; the emulator
+ * (src/tuna_sim/tuna_sim/board.py) runs this code, lockstep included. */
 #include "tj_board.h"
 
 #include <string.h>
@@ -120,18 +120,56 @@ static void apply_command(tj_board *b, const tj_coil_command *c, uint16_t seq)
     b->tripped = 0;
 }
 
+uint32_t tj_board_period_ticks(const tj_board *b, const tj_config *c)
+{
+    uint32_t step = (uint32_t)c->telemetry_hz * b->prm.tick_us;
+    if (c->telemetry_hz == 0u || 1000000u % step != 0u) {
+        return 0u;
+    }
+    uint32_t n = 1000000u / step;
+    return n >= 1u && n >= b->prm.command_delay_ticks ? n : 0u;
+}
+
+static void send_telemetry(tj_board *b);
+
+void tj_board_resend(tj_board *b)
+{
+    if (!b->waiting) {
+        return;
+    }
+    tj_telemetry t = b->pending;
+    t.status = tj_board_status(b);
+    t.last_cmd_seq = b->last_cmd_seq;
+    b->status_sticky = 0;
+    uint8_t p[TJ_LEN_TELEMETRY];
+    send(b, TJ_MSG_TELEMETRY, p, tj_pack_telemetry(p, &t));
+    b->counters.resends++;
+    if (b->on_telemetry != NULL) {
+        b->in_resend = 1;
+        b->on_telemetry(b->telemetry_ctx, &t);
+        b->in_resend = 0;
+    }
+}
+
+uint32_t tj_board_ticks_due(const tj_board *b)
+{
+    return b->step_ticks_left;
+}
+
 static void handle_config(tj_board *b, const tj_frame *f)
 {
     tj_config c;
     tj_unpack_config(f->payload, &c);
-    if (tj_config_problems(&c)) {
+    if (tj_config_problems(&c) || (b->prm.lockstep && tj_board_period_ticks(b, &c) == 0u)) {
         b->counters.configs_rejected++;
         error_holdoff(b, TJ_ERR_CONFIG_REJECTED, f->seq, b->counters.configs_rejected);
         return;
     }
-    /* in force: ground truth only if the board has it (the fish has none); real time */
-    c.flags = (b->prm.has_ground_truth && (c.flags & TJ_CONFIG_GROUND_TRUTH))
-                  ? (uint8_t)TJ_CONFIG_GROUND_TRUTH : 0u;
+    /* in force: ground truth only if the board has it (the fish has none); the board's own
+     * timing whatever the host asked */
+    c.flags = (uint8_t)(((b->prm.has_ground_truth && (c.flags & TJ_CONFIG_GROUND_TRUTH))
+                             ? TJ_CONFIG_GROUND_TRUTH : 0u) |
+                        (b->prm.lockstep ? TJ_CONFIG_LOCKSTEP : 0u));
     b->config = c;
     b->configured = 1;
     /* restart the telemetry grid at the new rate from the next grid point */
@@ -140,6 +178,7 @@ static void handle_config(tj_board *b, const tj_frame *f)
     b->counters.configs++;
     uint8_t p[TJ_LEN_CONFIG];
     send(b, TJ_MSG_CONFIG_ACK, p, tj_pack_config(p, &c));
+    tj_board_resend(b); /* lockstep: the host is configured, it takes the waiting step now */
 }
 
 static void on_frame(void *ctx, const tj_frame *f)
@@ -164,7 +203,18 @@ static void on_frame(void *ctx, const tj_frame *f)
     case TJ_MSG_STEP: { /* a real-time board takes a STEP as a coil command */
         tj_step s;
         tj_unpack_step(f->payload, &s);
-        apply_command(b, &s.command, f->seq);
+        if (!b->prm.lockstep) {
+            apply_command(b, &s.command, f->seq);
+        } else if (!b->waiting || s.t_us != b->pending.t_us) {
+            b->counters.stale_steps++; /* a repeat that crossed a resend, or an old one */
+        } else {
+            b->waiting = 0;
+            b->step_cmd = s.command;
+            b->step_seq = f->seq;
+            b->step_applied = 0;
+            b->step_ticks_done = 0;
+            b->step_ticks_left = tj_board_period_ticks(b, &b->config);
+        }
         break;
     }
     case TJ_MSG_CONFIG:
@@ -175,9 +225,18 @@ static void on_frame(void *ctx, const tj_frame *f)
     }
 }
 
-void tj_board_receive(tj_board *b, const uint8_t *data, size_t n)
+size_t tj_board_receive(tj_board *b, const uint8_t *data, size_t n)
 {
-    tj_parser_feed(&b->parser, data, n, on_frame, b);
+    size_t used = n;
+    if (!b->prm.lockstep) {
+        tj_parser_feed(&b->parser, data, n, on_frame, b);
+    } else { /* byte by byte: stop right after a STEP that starts a step */
+        used = 0;
+        while (used < n && b->step_ticks_left == 0u) {
+            tj_parser_feed(&b->parser, data + used, 1u, on_frame, b);
+            used++;
+        }
+    }
     const tj_link_stats *s = &b->parser.stats;
     const uint32_t counts[4] = {s->bad_crc, s->bad_length, s->unknown_id,
                                 s->bad_version + s->v1_frames};
@@ -190,6 +249,7 @@ void tj_board_receive(tj_board *b, const uint8_t *data, size_t n)
             error_holdoff(b, codes[i], 0, counts[i]);
         }
     }
+    return used;
 }
 
 static void send_telemetry(tj_board *b)
@@ -208,6 +268,10 @@ static void send_telemetry(tj_board *b)
     uint8_t p[TJ_LEN_TELEMETRY];
     send(b, TJ_MSG_TELEMETRY, p, tj_pack_telemetry(p, &t));
     b->counters.telemetry_sent++;
+    if (b->prm.lockstep) {
+        b->pending = t; /* then wait for its answer */
+        b->waiting = 1;
+    }
     if (b->on_telemetry != NULL) {
         b->on_telemetry(b->telemetry_ctx, &t);
     }
@@ -217,7 +281,7 @@ static void emit(tj_board *b)
 {
     uint64_t k = ((b->t_us + b->prm.tick_us / 2u) * (uint64_t)b->config.telemetry_hz) /
                  1000000u;
-    if (k >= b->next_telemetry_k) {
+    if (k >= b->next_telemetry_k && !b->prm.lockstep) { /* lockstep: the step sends it */
         b->next_telemetry_k = k + 1u;
         send_telemetry(b);
     }
@@ -233,7 +297,11 @@ void tj_board_boot(tj_board *b, const tj_sensors *s)
 {
     b->sensors = *s;
     send_hello(b); /* the boot announcement */
-    emit(b);       /* the telemetry of board time 0 and the first heartbeat */
+    if (b->prm.lockstep) {
+        send_telemetry(b); /* the sample of board time 0, then wait for its answer */
+    } else {
+        emit(b); /* the telemetry of board time 0 and the first heartbeat */
+    }
 }
 
 static void watchdog(tj_board *b)
@@ -243,6 +311,9 @@ static void watchdog(tj_board *b)
     }
     if (b->t_us - b->last_cmd_us >= (uint64_t)b->config.watchdog_ms * 1000u) {
         b->tripped = 1;
+        /* sticky: the next telemetry says WATCHDOG even if a command re-armed it meanwhile
+         * (its ERROR may have gone into the silence that tripped it) */
+        b->status_sticky |= TJ_STATUS_WATCHDOG;
         b->enable_mask = 0;
         memset(b->cmd_mv, 0, sizeof b->cmd_mv);
         b->counters.trips++;
@@ -281,9 +352,22 @@ void tj_board_tick(tj_board *b, const tj_sensors *s, tj_drive *out)
     tj_board_tick_end(b, s);
 }
 
+/* Lockstep: the STEP's command once the previous one has been held for the delay. */
+static void step_apply_due(tj_board *b)
+{
+    if (b->step_ticks_left + b->step_ticks_done > 0u && !b->step_applied &&
+        b->step_ticks_done >= b->prm.command_delay_ticks) {
+        b->step_applied = 1;
+        apply_command(b, &b->step_cmd, b->step_seq);
+    }
+}
+
 void tj_board_tick_begin(tj_board *b, const tj_sensors *s, tj_drive *out)
 {
     b->sensors = *s;
+    if (b->step_ticks_left > 0u) {
+        step_apply_due(b);
+    }
     watchdog(b);
     tj_drive d = {{0, 0, 0}, 0, b->drive_mode};
     int over = 0;
@@ -314,6 +398,9 @@ void tj_board_tick_begin(tj_board *b, const tj_sensors *s, tj_drive *out)
 
 int tj_board_telemetry_due(const tj_board *b)
 {
+    if (b->prm.lockstep) {
+        return b->step_ticks_left == 1u;
+    }
     uint64_t t = b->t_us + b->prm.tick_us;
     uint64_t k = ((t + b->prm.tick_us / 2u) * (uint64_t)b->config.telemetry_hz) / 1000000u;
     return k >= b->next_telemetry_k;
@@ -329,4 +416,13 @@ void tj_board_tick_end(tj_board *b, const tj_sensors *s)
     b->sensors = *s;
     b->t_us += b->prm.tick_us;
     emit(b);
+    if (b->step_ticks_left > 0u) {
+        b->step_ticks_done++;
+        if (--b->step_ticks_left == 0u) {
+            step_apply_due(b); /* a delay of the whole period: applied at its end */
+            b->step_ticks_done = 0;
+            b->counters.steps++;
+            send_telemetry(b);
+        }
+    }
 }

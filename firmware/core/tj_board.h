@@ -23,6 +23,18 @@
  *   - CONFIG -> CONFIG_ACK with what is in force (no ground truth, real time) or ERROR 4;
  *   - telemetry on the grid of the telemetry period from board time 0, heartbeats at 10 Hz;
  *   - corrupt frames: status RX_ERRORS and an ERROR per kind at most every 0.1 s.
+ *
+ * Lockstep (prm.lockstep, an emulator extension: the fish's board runs on real time, prm
+ * lockstep 0, and acknowledges real time): board time advances only on the host's answers
+ * (docs/protocol.md, Lockstep). After the telemetry of board time t_k the board waits; a
+ * STEP naming t_k starts a step of one telemetry period (1/telemetry_hz, a whole number of
+ * ticks): the board layer runs its ticks (tj_board_ticks_due), the previous command held for
+ * prm.command_delay_ticks, then the STEP's command applied as a COIL_COMMAND, and the last
+ * tick's end sends the telemetry of t_{k+1}. A STEP naming another time is counted
+ * (stale_steps) and not applied; a COIL_COMMAND is applied at once without advancing; a
+ * CONFIG is acknowledged with flag LOCKSTEP and resends the waiting telemetry; so does
+ * tj_board_resend (the emulator's wall-time timeout). While a step runs, tj_board_receive
+ * takes no byte: the frames behind a STEP are handled at the board time after it.
  */
 #ifndef TJ_BOARD_H
 #define TJ_BOARD_H
@@ -63,6 +75,8 @@ typedef struct {
     uint16_t stop_counts;              /* 0: no stop limit */
     uint16_t hall_zero[TJ_N_JOINTS];   /* counts of the straight joints */
     uint8_t has_ground_truth;          /* 0 on the fish; the emulator's ground truth frames */
+    uint8_t lockstep;                  /* 0 on the fish; 1: the emulator's lockstep */
+    uint16_t command_delay_ticks;      /* lockstep: ticks the previous command is held */
 } tj_board_params;
 
 typedef struct {
@@ -78,6 +92,9 @@ typedef struct {
     uint64_t last_trip_cmd_us; /* board time of the last command before the last trip */
     uint64_t last_trip_us;
     uint32_t tx_bytes;
+    uint32_t steps;       /* lockstep: answers taken (periods run) */
+    uint32_t resends;     /* lockstep: the waiting telemetry sent again */
+    uint32_t stale_steps; /* lockstep: STEPs naming another time (not applied) */
 } tj_board_counters;
 
 typedef void (*tj_write_fn)(void *ctx, const uint8_t *data, size_t n);
@@ -112,11 +129,22 @@ typedef struct {
     uint32_t rx_seen[8];
     tj_drive drive;            /* of the last tick */
     tj_board_counters counters;
+    /* lockstep */
+    uint8_t waiting;             /* `pending` was sent and its STEP not yet taken */
+    uint8_t in_resend;           /* 1 while the telemetry hook runs for a resend */
+    tj_telemetry pending;
+    uint32_t step_ticks_left;    /* ticks of the running step still to run (0: none) */
+    uint32_t step_ticks_done;
+    uint8_t step_applied;        /* the STEP's command is in force */
+    uint16_t step_seq;
+    tj_coil_command step_cmd;
 } tj_board;
 
 void tj_board_init(tj_board *b, const tj_board_params *prm, tj_write_fn write, void *ctx);
 void tj_board_boot(tj_board *b, const tj_sensors *s);
-void tj_board_receive(tj_board *b, const uint8_t *data, size_t n);
+/* Returns the bytes taken: all of them, but in lockstep none after a STEP that started a
+ * step (run its ticks, then hand the rest again). */
+size_t tj_board_receive(tj_board *b, const uint8_t *data, size_t n);
 void tj_board_tick(tj_board *b, const tj_sensors *s, tj_drive *out);
 /* The tick in two halves, for a plant stepped in between (the emulator): begin takes the
  * sensors the limits act on (the coil currents at the tick's start) and gives the drive;
@@ -125,11 +153,20 @@ void tj_board_tick(tj_board *b, const tj_sensors *s, tj_drive *out);
 void tj_board_tick_begin(tj_board *b, const tj_sensors *s, tj_drive *out);
 void tj_board_tick_end(tj_board *b, const tj_sensors *s);
 void tj_board_set_telemetry_hook(tj_board *b, tj_telemetry_fn fn, void *ctx);
-/* 1 if tj_board_tick_end will send a telemetry (the emulator samples its sensors then only). */
+/* 1 if tj_board_tick_end will send a telemetry (the emulator samples its sensors then only;
+ * in lockstep: the last tick of a step). */
 int tj_board_telemetry_due(const tj_board *b);
 /* End a tick without sending anything: board time goes on (the emulator's frozen firmware,
  * whose watchdog still counts); what fell due is sent at the next tj_board_tick_end. */
 void tj_board_tick_end_silent(tj_board *b);
+/* Lockstep: the ticks of one telemetry period of c, 0 if that is no whole number of ticks
+ * or shorter than the command delay (a lockstep board rejects such a CONFIG). */
+uint32_t tj_board_period_ticks(const tj_board *b, const tj_config *c);
+/* Lockstep: the ticks of the running step still to run (0: waiting or real time). */
+uint32_t tj_board_ticks_due(const tj_board *b);
+/* Lockstep: send the waiting telemetry again (new sequence number, the status of now, the
+ * same sample; the hook runs with in_resend set). Nothing if none is waiting. */
+void tj_board_resend(tj_board *b);
 /* A frame of the board's own numbering (GROUND_TRUTH from the telemetry hook). */
 void tj_board_send(tj_board *b, uint8_t msg_id, const uint8_t *payload, uint8_t n);
 uint16_t tj_board_status(const tj_board *b);

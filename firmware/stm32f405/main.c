@@ -82,7 +82,8 @@ int main(void)
     iwdg_init();
     cycles_init();
     tj_board_params prm = {0, BOARD_BUS_MV, 1000u, BOARD_STOP_COUNTS,
-                           {BOARD_HALL_ZERO, BOARD_HALL_ZERO, BOARD_HALL_ZERO}, 0};
+                           {BOARD_HALL_ZERO, BOARD_HALL_ZERO, BOARD_HALL_ZERO},
+                           0, 0, 0}; /* no ground truth; real time (no lockstep) */
     prm.session = random_session();
     tj_board_init(&g_board, &prm, host_uart_write, NULL);
     debug_write("tuna-fw: boot\r\n");

@@ -42,7 +42,7 @@ int main(int argc, char **argv)
         ns[i] = -1;
     }
     for (int r = 0; r < runs; r++) {
-        tj_board_params prm = {1, 13500, 1000, 391, {2048, 2048, 2048}, 0};
+        tj_board_params prm = {1, 13500, 1000, 391, {2048, 2048, 2048}, 0, 0, 0};
         tj_sensors s;
         memset(&s, 0, sizeof s);
         s.hall[0] = s.hall[1] = s.hall[2] = 2048;

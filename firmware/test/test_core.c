@@ -236,7 +236,7 @@ static void rig_init(rig_t *r, uint16_t stop_counts)
 {
     memset(r, 0, sizeof *r);
     tj_parser_init(&r->host.parser);
-    tj_board_params prm = {0xC0FFEEu, 13500, 1000, stop_counts, {2048, 2048, 2048}, 0};
+    tj_board_params prm = {0xC0FFEEu, 13500, 1000, stop_counts, {2048, 2048, 2048}, 0, 0, 0};
     tj_board_init(&r->b, &prm, host_write, &r->host);
     for (int k = 0; k < 3; k++) {
         r->s.hall[k] = 2048;
@@ -377,6 +377,19 @@ static void test_board_command_limits_watchdog(void)
     uint32_t n_cmd = r.b.counters.commands;
     tj_board_receive(&r.b, f, len);
     CHECK(r.b.counters.commands == n_cmd && r.b.parser.stats.seq_duplicates == 1);
+    /* a trip in a stall (nothing sent) re-armed by the first command after it: the next
+     * telemetry still says WATCHDOG, with the coils on again */
+    for (int i = 0; i < 150; i++) {
+        tj_board_tick_begin(&r.b, &r.s, &d);
+        tj_board_tick_end_silent(&r.b);
+    }
+    CHECK(r.b.counters.trips == 2 && !tj_board_coils_enabled(&r.b));
+    rig_command(&r, 1000, 0x1);
+    rig_ticks(&r, 1, &d);
+    t = last_telemetry(&r);
+    CHECK((t.status & TJ_STATUS_WATCHDOG) && (t.status & TJ_STATUS_COILS_ENABLED));
+    rig_ticks(&r, 1, &d);
+    CHECK(!(last_telemetry(&r).status & TJ_STATUS_WATCHDOG));
 }
 
 static void test_board_stop_and_rx_errors(void)
@@ -503,6 +516,83 @@ static void test_ground_truth_and_split_tick(void)
     CHECK(count_id(g, TJ_MSG_TELEMETRY) == tel + 1);
 }
 
+/* Lockstep (the emulator's extension): board time moves on answers only, one period each. */
+static void test_lockstep(void)
+{
+    static rig_t r;
+    memset(&r, 0, sizeof r);
+    tj_parser_init(&r.host.parser);
+    tj_board_params prm = {7, 13500, 1000, 0, {2048, 2048, 2048}, 0, 1, 2};
+    tj_board_init(&r.b, &prm, host_write, &r.host);
+    for (int k = 0; k < 3; k++) {
+        r.s.hall[k] = 2048;
+    }
+    tj_board_boot(&r.b, &r.s);
+    got_t *g = &r.host.got;
+    /* the HELLO and the telemetry of time 0, no heartbeat; then it waits */
+    CHECK(g->n == 2 && g->id[0] == TJ_MSG_HELLO && g->id[1] == TJ_MSG_TELEMETRY);
+    CHECK(r.b.waiting && tj_board_ticks_due(&r.b) == 0u);
+    rig_command(&r, 0, 0); /* applied at once, no time passes */
+    tj_board_resend(&r.b);
+    tj_board_resend(&r.b);
+    CHECK(r.b.t_us == 0u && r.b.counters.resends == 2 && count_id(g, TJ_MSG_TELEMETRY) == 3);
+    CHECK(r.b.counters.commands == 1);
+    /* a STEP naming another time: not applied */
+    uint8_t p[TJ_MAX_PAYLOAD], f[2 * TJ_MAX_FRAME];
+    tj_step st = {10000u, {0x7, 0, {4000, -4000, 20000}}};
+    rig_send(&r, TJ_MSG_STEP, p, tj_pack_step(p, &st));
+    CHECK(r.b.counters.stale_steps == 1 && tj_board_ticks_due(&r.b) == 0u);
+    /* the answer to t = 0 and a coil command behind it in one chunk: the receive stops
+     * after the STEP; the command waits until the period has run */
+    st.t_us = 0u;
+    size_t n1 = tj_sequencer_frame(&r.tx, f, TJ_MSG_STEP, p, tj_pack_step(p, &st));
+    tj_coil_command off = {0, 0, {0, 0, 0}};
+    size_t n2 = tj_sequencer_frame(&r.tx, f + n1, TJ_MSG_COIL_COMMAND, p, tj_pack_coil(p, &off));
+    CHECK(tj_board_receive(&r.b, f, n1 + n2) == n1);
+    CHECK(tj_board_ticks_due(&r.b) == 10u && !r.b.waiting);
+    CHECK(tj_board_receive(&r.b, f + n1, n2) == 0u);
+    tj_drive d;
+    int on[10];
+    for (int i = 0; i < 10; i++) {
+        CHECK(tj_board_telemetry_due(&r.b) == (i == 9));
+        tj_board_tick_begin(&r.b, &r.s, &d);
+        on[i] = d.on_mask;
+        tj_board_tick_end(&r.b, &r.s);
+    }
+    /* the previous command (off) for the 2 ticks of delay, then the STEP's, saturated */
+    CHECK(on[0] == 0 && on[1] == 0 && on[2] == 0x7 && on[9] == 0x7 && d.mv[2] == 13500);
+    CHECK(r.b.t_us == 10000u && r.b.waiting && r.b.counters.steps == 1);
+    tj_telemetry t = last_telemetry(&r);
+    CHECK(t.t_us == 10000u && (t.status & TJ_STATUS_VOLTAGE_LIMITED) &&
+          (t.status & TJ_STATUS_COILS_ENABLED));
+    CHECK(count_id(g, TJ_MSG_HEARTBEAT) == 1);
+    CHECK(tj_board_receive(&r.b, f + n1, n2) == n2 && !tj_board_coils_enabled(&r.b));
+    /* CONFIG: a period of no whole number of ticks (300 Hz) or shorter than the delay
+     * (1 kHz) rejected; 50 Hz acknowledged as lockstep, and the waiting telemetry resent */
+    tj_config c = {300, 100, 12000, 5000, 0};
+    rig_send(&r, TJ_MSG_CONFIG, p, tj_pack_config(p, &c));
+    c.telemetry_hz = 1000;
+    rig_send(&r, TJ_MSG_CONFIG, p, tj_pack_config(p, &c));
+    CHECK(r.b.counters.configs_rejected == 2 && count_id(g, TJ_MSG_CONFIG_ACK) == 0);
+    c.telemetry_hz = 50;
+    int tel = count_id(g, TJ_MSG_TELEMETRY);
+    rig_send(&r, TJ_MSG_CONFIG, p, tj_pack_config(p, &c));
+    tj_config ack;
+    tj_unpack_config(g->payload[last_of(g, TJ_MSG_CONFIG_ACK)], &ack);
+    CHECK(ack.flags == TJ_CONFIG_LOCKSTEP && count_id(g, TJ_MSG_TELEMETRY) == tel + 1);
+    CHECK(last_telemetry(&r).t_us == 10000u && (last_telemetry(&r).status &
+                                                 TJ_STATUS_CONFIGURED));
+    st.t_us = 10000u;
+    rig_send(&r, TJ_MSG_STEP, p, tj_pack_step(p, &st));
+    CHECK(tj_board_ticks_due(&r.b) == 20u);
+    /* the watchdog counts board time: a long wait for the answer trips nothing */
+    rig_ticks(&r, 20, &d);
+    for (int i = 0; i < 100; i++) {
+        tj_board_resend(&r.b);
+    }
+    CHECK(r.b.t_us == 30000u && r.b.counters.trips == 0 && tj_board_coils_enabled(&r.b));
+}
+
 int main(void)
 {
     test_crc();
@@ -514,6 +604,7 @@ int main(void)
     test_board_stop_and_rx_errors();
     test_telemetry_grid();
     test_ground_truth_and_split_tick();
+    test_lockstep();
     printf("%d passed, %d failed\n", passed, failed);
     return failed != 0;
 }

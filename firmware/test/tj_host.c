@@ -137,6 +137,11 @@ uint64_t tjh_board_t_us(const tj_board *b)
     return b->t_us;
 }
 
+uint64_t tjh_board_last_cmd_us(const tj_board *b)
+{
+    return b->last_cmd_us;
+}
+
 uint16_t tjh_board_last_cmd_seq(const tj_board *b)
 {
     return b->last_cmd_seq;
@@ -152,4 +157,16 @@ void tjh_board_set_config(tj_board *b, const tj_config *c)
 int64_t tjh_board_peer_session(const tj_board *b)
 {
     return b->parser.seq.has_session ? (int64_t)b->parser.seq.session : -1;
+}
+
+/* 1 while the telemetry hook runs for a lockstep resend (the emulator sends the ground truth
+ * again but logs nothing). */
+int tjh_board_in_resend(const tj_board *b)
+{
+    return b->in_resend;
+}
+
+int tjh_board_waiting(const tj_board *b)
+{
+    return b->waiting;
 }

@@ -150,7 +150,7 @@ def test_duplicate_and_stale_commands_are_never_applied():
     b.receive(p.encode(cmd[2], 12))   # one lost in between: a gap, applied
     b.advance_to(0.01)
     s = b.parser.stats
-    assert b.applied.tolist() == [3.0, 3.0, 3.0] and b._last_cmd_seq == 12
+    assert b.applied.tolist() == [3.0, 3.0, 3.0] and b.last_cmd_seq == 12
     assert (s.seq_duplicates, s.seq_stale, s.seq_gaps, s.lost_frames) == (1, 1, 1, 1)
     # The host restarts (a new session in its HELLO) and counts from 0: applied at once.
     b.receive(p.encode(p.Hello(2, p.ROLE_HOST), 0) + p.encode(cmd[0], 0))

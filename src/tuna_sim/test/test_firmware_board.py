@@ -1,78 +1,40 @@
-"""The board emulator on the firmware's C core (tuna_sim.firmware_board.FirmwareBoard): the
-real-time behaviour tests of test_board.py, run unchanged against it (the module's Board is
-replaced by FirmwareBoard), so the Python board and the firmware's board are held to the same
-assertions; and what only the firmware board says about itself."""
+"""The emulator's board is the firmware's C core (tuna_sim.board.Board, through ctypes), held
+against a test oracle: the board's logic written once more in Python from docs/protocol.md
+(board_oracle.PythonBoardOracle, the emulator's board before the core took over). The same
+scripted sessions over the same fish give the same output bytes and coil voltages at every
+tick, in real time and in lockstep. test_board.py, test_board_faults.py and test_emulator.py
+test the core's behaviour itself."""
 
-import importlib.util
-import os
+import math
 
+import numpy as np
 import pytest
 from tuna_joint_control import protocol as p
 from tuna_sim.board import Board
-from tuna_sim.firmware_board import FirmwareBoard
+from tuna_sim.emulator import main
 from tuna_sim.simulator import FishSimulator
 
-_spec = importlib.util.spec_from_file_location(
-    '_board_tests_on_firmware', os.path.join(os.path.dirname(__file__), 'test_board.py'))
-tb = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(tb)
-tb.Board = FirmwareBoard
-
-REALTIME = ['test_telemetry_at_100_hz_on_the_board_clock_with_ground_truth',
-            'test_command_moves_the_joint_and_is_limited_to_max_voltage',
-            'test_watchdog_cuts_the_coils_within_its_timeout',
-            'test_disabled_joint_gets_no_voltage',
-            'test_config_is_acknowledged_or_rejected_and_sets_the_rate',
-            'test_corrupt_input_is_counted_and_reported_never_applied',
-            'test_board_says_hello_at_boot_and_to_each_hello_of_the_host',
-            'test_duplicate_and_stale_commands_are_never_applied',
-            'test_a_v1_host_gets_bad_version_and_moves_nothing',
-            'test_a_real_time_board_takes_a_step_as_a_command_and_acknowledges_real_time']
+from board_oracle import PythonBoardOracle
 
 
-@pytest.mark.parametrize('name', REALTIME)
-def test_board_behaviour_on_the_firmware_core(name):
-    getattr(tb, name)()
-
-
-def test_the_firmware_board_is_the_core_and_real_time_only():
-    b = FirmwareBoard(FishSimulator(seed=1), bus_voltage=13.5)
-    assert b.core == 'firmware'
+def test_the_board_is_the_firmware_core():
+    b = Board(FishSimulator(seed=1), bus_voltage=13.5)
+    assert b.core == 'firmware' and PythonBoardOracle.core == 'python oracle'
     b.advance_to(0.05)
     frames = p.FrameParser().feed(b.take_output())
     assert [f.msg_id for f in frames][:3] == [p.MSG_HELLO, p.MSG_TELEMETRY,
                                               p.MSG_GROUND_TRUTH]
-    with pytest.raises(ValueError, match='real time only'):
-        FirmwareBoard(FishSimulator(seed=1), bus_voltage=13.5, timing='lockstep')
 
 
-_spec_emu = importlib.util.spec_from_file_location(
-    '_emulator_tests_on_firmware', os.path.join(os.path.dirname(__file__), 'test_emulator.py'))
-te = importlib.util.module_from_spec(_spec_emu)
-_spec_emu.loader.exec_module(te)
-
-
-@pytest.mark.parametrize('name', ['test_pty_link_speaks_the_protocol_and_trips_the_watchdog'])
-def test_the_emulator_process_on_the_firmware_core(tmp_path, name):
-    """test_emulator.py's pty test of the board's protocol and watchdog, against `emulator
-    --core firmware` (its unplug test exercises the emulator's link, not the board)."""
-    link, proc, log = te._start(tmp_path, '--core', 'firmware')
-    try:
-        assert te.control(link + '.ctl', 'status')['ok']
-        getattr(te, name)((link, proc, log))
-    finally:
-        te._stop(link, proc)
-
-
-def test_the_emulator_refuses_the_firmware_core_in_lockstep(capsys):
-    from tuna_sim.emulator import main
-    assert main(['--link', '/tmp/x', '--core', 'firmware', '--timing', 'lockstep']) == 2
-    assert 'real time only' in capsys.readouterr().err
+def test_the_emulator_has_no_other_board_logic(capsys):
+    with pytest.raises(SystemExit):
+        main(['--link', '/tmp/x', '--core', 'python'])
+    assert 'unrecognized arguments: --core' in capsys.readouterr().err
 
 
 def _scenario(board_class):
-    """One scripted session of a host against a board: the board's output bytes and the
-    voltages its bridges applied, tick by tick."""
+    """One scripted real-time session of a host against a board: the board's output bytes
+    and the voltages its bridges applied, tick by tick."""
     b = board_class(FishSimulator(seed=3), bus_voltage=13.5, session=0x5EED)
     seq = p.Sequencer()
     out, applied = bytearray(), []
@@ -101,13 +63,13 @@ def _scenario(board_class):
     return bytes(out), applied, b
 
 
-def test_the_firmware_board_and_the_python_board_give_the_same_bytes():
+def test_the_core_and_the_oracle_give_the_same_bytes_in_real_time():
     """The same session (handshake, configuration, commands saturated and enabled per joint,
     a corrupt frame, a brown-out, a frozen firmware, the watchdog, a rejected CONFIG) on the
-    Python board and on the firmware core over the same fish: the same frames, byte for byte,
-    and the same voltages on the coils at every tick."""
-    py_out, py_volts, py = _scenario(Board)
-    fw_out, fw_volts, fw = _scenario(FirmwareBoard)
+    oracle and on the core over the same fish: the same frames, byte for byte, and the same
+    voltages on the coils at every tick."""
+    py_out, py_volts, py = _scenario(PythonBoardOracle)
+    fw_out, fw_volts, fw = _scenario(Board)
     assert fw_volts == py_volts
     assert fw_out == py_out
     kinds = {f.msg_id for f in p.FrameParser().feed(fw_out)}
@@ -115,3 +77,64 @@ def test_the_firmware_board_and_the_python_board_give_the_same_bytes():
             p.MSG_HEARTBEAT, p.MSG_ERROR} <= kinds
     assert len(fw.counters.trips) == len(py.counters.trips) >= 1
     assert max(abs(v) for v in py_volts[312]) <= 5.0   # the brown-out, felt by the bridges
+
+
+def _lockstep_scenario(board_class):
+    """A lockstep session: a late host (HELLO, CONFIG at 50 Hz, rejected ones), 120 answers
+    of a servo on the telemetry (saturated, a joint disabled, burst for a while), resends,
+    stale and repeated answers, a coil command riding behind a STEP in one write, a corrupt
+    frame, a brown-out. The board's output bytes, per answer, and its final state."""
+    b = board_class(FishSimulator(seed=5), bus_voltage=13.5, session=0xB0A7,
+                    timing='lockstep', command_delay=0.002)
+    host, seq = p.FrameParser(), p.Sequencer()
+    out = []
+    b.boot()
+    out.append(b.take_output())
+    b.receive(seq.frame(p.Hello(4, p.ROLE_HOST)))
+    for hz in (300, 1000, 50):
+        b.receive(seq.frame(p.Config(telemetry_hz=hz, lockstep=True)))
+    out.append(b.take_output())
+    waiting = [m for m in (f.message() for f in host.feed(b''.join(out)))
+               if isinstance(m, p.Telemetry)][-1]
+    res = 2.0 * math.pi / p.HALL_COUNTS
+    for k in range(120):
+        angles = [(h - p.HALL_ZERO) * res for h in waiting.hall]
+        mv = [int(round(1000 * (-40.0 * a + 15.0 * math.sin(0.23 * k + j))))
+              for j, a in enumerate(angles)]
+        enable = (True, k % 7 != 3, True)
+        if k % 9 == 4:
+            b.resend()
+        if k % 11 == 5:   # a STEP naming another time: not applied
+            b.receive(seq.frame(p.StepCommand(waiting.t_us + 1, p.CoilCommand(
+                (1.0,) * 3, (True,) * 3))))
+        step = seq.frame(p.StepCommand(waiting.t_us, p.CoilCommand(
+            tuple(m * p.VOLT_LSB for m in mv), enable, 1 if 40 <= k < 60 else 0)))
+        if k == 30:
+            b.receive(b'\xa5\x5a\x02\x09\x0c' + bytes(16))   # a corrupt STEP
+        if k == 50:
+            b.brownout(6.0, 0.1)
+        if k == 70:   # a coil command behind the STEP in the same write
+            step += seq.frame(p.CoilCommand((0.0,) * 3, (False,) * 3))
+        b.receive(step)
+        if k % 13 == 6:
+            b.receive(step)   # the same frame again: a duplicate, dropped
+        chunk = b.take_output()
+        out.append(chunk)
+        tel = [m for m in (f.message() for f in host.feed(chunk)) if isinstance(m, p.Telemetry)]
+        waiting = tel[-1]
+    return out, b
+
+
+def test_the_core_and_the_oracle_give_the_same_bytes_in_lockstep():
+    py_out, py = _lockstep_scenario(PythonBoardOracle)
+    fw_out, fw = _lockstep_scenario(Board)
+    for k, (a, c) in enumerate(zip(py_out, fw_out)):
+        assert c == a, f'chunk {k} differs'
+    assert len(fw_out) == len(py_out)
+    assert np.array_equal(fw.sim._y, py.sim._y) and fw.t == py.t == pytest.approx(2.4)
+    for name in ('steps', 'resends', 'stale_steps', 'commands', 'voltage_limited',
+                 'configs', 'configs_rejected', 'telemetry_sent'):
+        assert getattr(fw.counters, name) == getattr(py.counters, name), name
+    assert np.allclose(fw.counters.command_latency, py.counters.command_latency, atol=1e-12)
+    assert fw.counters.steps == 120 and fw.counters.stale_steps >= 11
+    assert fw.counters.voltage_limited > 0 and fw.counters.configs_rejected == 2

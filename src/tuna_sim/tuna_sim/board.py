@@ -1,68 +1,64 @@
-"""Emulator of the tuna H-bridge board (ROS-free): protocol, watchdog, limits, physics.
+"""The emulated tuna H-bridge board (ROS-free): the firmware's own core with the fish behind it.
 
-The board owns time: its clock is the simulator's time (``FishSimulator.t``), advanced in
-ticks of the integration step. Bytes from the host go in with :meth:`Board.receive`, bytes to
-the host come out of :meth:`Board.take_output`. Nothing here reads a clock or touches a file:
-the process entry (``emulator.py``) moves the bytes and, in real time, paces the board.
+The board's logic is the firmware's C core (firmware/core, docs/firmware.md), the code that
+runs on the fish's STM32F405, compiled for the host and called through ctypes
+(:mod:`tuna_sim.firmware_core`): the protocol's parser and sequence rules, the HELLO, CONFIG
+and its acknowledgement, the coil commands, the watchdog, the voltage and current limits, the
+telemetry grid, heartbeats and ERROR frames, and the emulator's lockstep extension. What is
+Python here is what the fish is: the simulator (``FishSimulator``, em joints) the bridges
+drive, the sensor sampling, the bus voltage (a brown-out), the ground truth (an emulator
+extension, sent through the core's numbering right after each telemetry), and, outside the
+board, the link faults (:class:`LinkFaults`).
+
+The board owns time: its clock is the simulator's time (``FishSimulator.t``, ``t = sim.t -
+t0``), advanced in ticks of the integration step (the core's tick, a whole number of
+microseconds). Bytes from the host go in with :meth:`Board.receive`, bytes to the host come
+out of :meth:`Board.take_output`. Nothing here reads a clock or touches a file: the process
+entry (``emulator.py``) moves the bytes and, in real time, paces the board.
+
+One tick (:meth:`Board.tick`): ``tj_board_tick_begin`` with the coil currents at the tick's
+start (watchdog, limits, the command of a lockstep step once its delay has passed: the
+drive), the simulator's step with that drive (the bridges put out at most the bus voltage
+now), then ``tj_board_tick_end`` with the sensors after the step (the frames due). The sensors
+are sampled, and their noise drawn, only when a telemetry is due.
 
 Timing (``timing``):
 - realtime: :meth:`Board.advance_to` runs the ticks up to a board time (the emulator follows
   the wall clock); a coil command is applied from the next tick.
-- lockstep: board time advances only on the host's answers. After the telemetry of board time
-  t_k the board waits; a STEP naming t_k (the answer) makes it hold its previous command for
-  ``command_delay``, apply the answer's command, run the ticks up to t_k + one telemetry
-  period and send that telemetry: exactly ``FishSimulator.step_command(period, volts, mode,
-  command_delay)``, as the simulator node steps in lockstep. A STEP naming another time is
-  not applied (``stale_steps``); a COIL_COMMAND is applied at once, without advancing (the
-  host's coils-off). :meth:`Board.resend` sends the waiting telemetry again (the emulator
-  does after a wall-time timeout: a lost frame either way only delays the run); a CONFIG
-  also resends it. The samples are taken once per board time, so a resend draws no noise
-  and the run is the same whatever was lost or repeated on the link.
+- lockstep (the core's emulator extension; the fish runs on real time): board time advances
+  only on the host's answers. After the telemetry of board time t_k the core waits; a STEP
+  naming t_k makes :meth:`Board.receive` run one telemetry period of ticks (the previous
+  command held for ``command_delay``, then the answer's), after which the core sends the
+  telemetry of t_k+1: exactly ``FishSimulator.step_command(period, volts, mode,
+  command_delay)``, as the simulator node steps in lockstep. The frames behind a STEP in the
+  same bytes are handled after its period. :meth:`Board.resend` sends the waiting telemetry
+  again (the emulator does after a wall-time timeout); a CONFIG also does. The samples are
+  taken once per board time, so a resend draws no noise and the run is the same whatever was
+  lost or repeated on the link.
 
-Board behaviour (the protocol version of tuna_joint_control.protocol, docs/protocol.md):
-- HELLO at boot (board time 0) and in answer to each HELLO of the host, with the board's
-  session id (drawn at random unless given);
-- the host's frames pass the sequence rules of the protocol's parser: a duplicate or stale
-  coil command is never applied;
-- coil command: per-joint voltage (saturated to ``max_voltage``, flag VOLTAGE_LIMITED),
-  enable, drive mode; applied from the next tick;
-- watchdog: no coil command for ``watchdog_s`` (default 0.1 s) -> every coil off, flag
-  WATCHDOG, one ERROR frame; the next command re-arms it; the flag stays on the next
-  telemetry sent even if a command re-armed it meanwhile (the ERROR may have been lost in
-  the silence that tripped it);
-- frozen (``frozen = True``: the firmware stalls): the fish and the independent watchdog go
-  on, nothing is read, no telemetry or heartbeat is produced;
-- overcurrent: |i| > ``max_current`` -> that bridge off for the tick, flag OVERCURRENT;
-- telemetry at ``telemetry_hz`` (default 100 Hz), stamped with the board clock (uint32 us);
-  GROUND_TRUTH after each telemetry when the host asked for it (emulator extension);
-- heartbeat at 10 Hz of board time; CONFIG answered by CONFIG_ACK (or ERROR
-  config_rejected), whose lockstep flag is the board's timing whatever the host asked;
-- corrupt frames are counted; an ERROR frame per error kind at most every 0.1 s (a valid
-  frame of protocol v1 counts as bad_version);
-- board time starts at 0 at the board's boot: a Board made over a running simulator (a reset
-  of the emulator) has its clock from ``t0`` = the simulator's time then (``t = sim.t - t0``);
-- brown-out (:meth:`Board.brownout`): the bus sags to V for S s of board time; the bridges
-  cannot put out more than the bus (|V_applied| <= V_bus, the physics feels it) and the
-  telemetry's bus voltage reports it.
+Emulator faults: ``frozen = True`` (a firmware stall, real time) runs the physics and the
+core's clock and watchdog but sends nothing; :meth:`Board.brownout` sags the bus (the bridges
+cannot put out more, the telemetry reports it); a Board made over a running simulator is a
+reboot (its clock from 0, a new session).
 """
 
 from __future__ import annotations
 
-import dataclasses
+import ctypes
 from dataclasses import dataclass, field
 import math
 import secrets
 from typing import Callable, List, Optional, Tuple
 
 import numpy as np
+from tuna_common.constants import GRAVITY
 from tuna_joint_control import protocol as p
 
+from . import firmware_core as fc
 from .simulator import FishSimulator
 
-from tuna_common.constants import GRAVITY
-HEARTBEAT_PERIOD_S = 0.1
-ERROR_HOLDOFF_S = 0.1
 _DEG = math.pi / 180.0
+TIMINGS = ('realtime', 'lockstep')
 
 
 @dataclass
@@ -91,11 +87,22 @@ class BoardCounters:
     stale_steps: int = 0
 
 
-TIMINGS = ('realtime', 'lockstep')
+def _ticks(duration: float, dt: float) -> Optional[int]:
+    """The whole number of ticks of dt in duration (None if it is not one, or negative)."""
+    n = round(duration / dt)
+    if n < 0 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
+        return None
+    return int(n)
+
+
+def _sat16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
 
 
 class Board:
-    """The board around a FishSimulator (em joints)."""
+    """The board around a FishSimulator (em joints), its logic the firmware core's."""
+
+    core = 'firmware'
 
     def __init__(self, sim: FishSimulator, bus_voltage: float, ground_truth: bool = True,
                  config: Optional[p.Config] = None,
@@ -108,51 +115,60 @@ class Board:
             raise ValueError(f'the board has {p.N_JOINTS} bridges, the simulator {sim.n}')
         if timing not in TIMINGS:
             raise ValueError(f'timing must be one of {", ".join(TIMINGS)}, got {timing!r}')
+        tick_us = round(sim.dt * 1e6)
+        if abs(tick_us * 1e-6 - sim.dt) > 1e-12 or not 1 <= tick_us <= 65535:
+            raise ValueError(f'the firmware core needs a whole number of microseconds per '
+                             f'tick (1..65535), got dt = {sim.dt} s')
+        delay_ticks = _ticks(command_delay, sim.dt)
+        if delay_ticks is None or delay_ticks > 65535:
+            raise ValueError('command_delay must be a non-negative multiple of dt')
         self.timing = timing
         self.lockstep = timing == 'lockstep'
         self.sim = sim
-        self._delay_ticks = _ticks(command_delay, sim.dt)
-        if self._delay_ticks is None:
-            raise ValueError('command_delay must be a non-negative multiple of dt')
-        self.command_delay = self._delay_ticks * sim.dt
+        self.command_delay = delay_ticks * sim.dt
         self.bus_voltage = float(bus_voltage)
         self.t0 = sim.t   # board time 0: the boot
         self._sag: Optional[Tuple[float, float]] = None   # brown-out: (volts, end board time)
         self.frozen = False   # the firmware stalls: physics and the watchdog only
         self.brownouts = 0
         self.has_ground_truth = ground_truth
-        self.config = dataclasses.replace(
-            config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE)),
-            lockstep=self.lockstep)
-        why = self._lockstep_problem(self.config)
-        if why:
-            raise ValueError(why)
-        self.configured = False
         self.on_telemetry = on_telemetry
         self.session = secrets.randbits(32) if session is None else session & 0xFFFFFFFF
-        self.hellos = 0   # HELLOs of the host answered
-        self._booted = False
-        self.parser = p.FrameParser()
-        self.seq = p.Sequencer()
         self.counters = BoardCounters()
-        self._out = bytearray()
-        self._volts = np.zeros(p.N_JOINTS)       # commanded (after saturation), V
-        self._enable = np.zeros(p.N_JOINTS, dtype=bool)
-        self._mode = 0
         self.applied = np.zeros(p.N_JOINTS)       # bridge voltages of the last tick, V
-        self._last_cmd_t: Optional[float] = None
+        self._out = bytearray()
+        self._booted = False
         self._last_tel_t: Optional[float] = None
-        self._last_cmd_seq = 0
-        self._tripped = False
-        self._status_sticky = 0
-        self._next_telemetry_k = 0
-        self._next_heartbeat_t = 0.0
-        self._error_t: dict = {}
-        self._rx_seen = {code: 0 for code in _RX_ERRORS}
-        # Lockstep: the telemetry (and ground truth) sent last, until its answer comes.
-        self._pending: Optional[Tuple[p.Telemetry, Optional[p.GroundTruth]]] = None
+        self._truth: Optional[p.GroundTruth] = None
+        self._trips_seen = 0
+        self._drive = fc.Drive()
 
-    # ------------------------------------------------------------------ host side
+        self._lib = fc.core_library()
+        self._mem = ctypes.create_string_buffer(self._lib.tjh_board_size())
+        self._b = ctypes.cast(self._mem, ctypes.c_void_p)
+        prm = fc.Params(self.session, int(round(self.bus_voltage * 1000)), tick_us, 0,
+                        (ctypes.c_uint16 * 3)(*([p.HALL_ZERO] * 3)), 1 if ground_truth else 0,
+                        1 if self.lockstep else 0, delay_ticks)
+        self._write_cb = fc.WRITE_FN(self._on_write)
+        self._hook_cb = fc.HOOK_FN(self._on_core_telemetry)
+        self._lib.tj_board_init(self._b, ctypes.byref(prm), self._write_cb, None)
+        self._lib.tj_board_set_telemetry_hook(self._b, self._hook_cb, None)
+        cfg = config or p.Config(max_voltage=min(bus_voltage, p.MAX_VOLTAGE_WIRE))
+        flags = (p.CONFIG_GROUND_TRUTH if cfg.ground_truth and ground_truth else 0) | \
+            (p.CONFIG_LOCKSTEP if self.lockstep else 0)
+        core_cfg = fc.CoreConfig(cfg.telemetry_hz, cfg.watchdog_ms,
+                                 int(round(cfg.max_voltage * 1000)),
+                                 int(round(cfg.max_current * 1000)), flags)
+        if self.lockstep and not self._lib.tj_board_period_ticks(self._b,
+                                                                 ctypes.byref(core_cfg)):
+            raise ValueError(f'lockstep: the telemetry period 1/{cfg.telemetry_hz} s must be '
+                             f'a whole number of ticks of {sim.dt} s, at least the command '
+                             f'delay {self.command_delay} s')
+        self._lib.tjh_board_set_config(self._b, ctypes.byref(core_cfg))
+        self.parser = fc.ParserView(self._lib, self._b)
+        self._counters = self._lib.tjh_board_counters(self._b)
+
+    # ------------------------------------------------------------------ the core's state
     @property
     def t(self) -> float:
         """Board time (s)."""
@@ -162,10 +178,80 @@ class Board:
         return int(round(self.t * 1e6)) & 0xFFFFFFFF
 
     @property
+    def config(self) -> p.Config:
+        """The configuration in force (the core's)."""
+        c = self._lib.tjh_board_config(self._b).contents
+        return p.Config(c.telemetry_hz, c.watchdog_ms, c.max_mv / 1000.0, c.max_ma / 1000.0,
+                        bool(c.flags & p.CONFIG_GROUND_TRUTH), bool(c.flags & p.CONFIG_LOCKSTEP))
+
+    @property
+    def configured(self) -> bool:
+        return bool(self._lib.tjh_board_configured(self._b))
+
+    @property
+    def hellos(self) -> int:
+        """HELLOs of the host answered."""
+        return int(self._counters.contents.hellos)
+
+    @property
+    def waiting(self) -> bool:
+        """Lockstep: a telemetry has been sent and its answer not yet taken."""
+        return bool(self._lib.tjh_board_waiting(self._b))
+
+    @property
     def bus_now(self) -> float:
         """The bus voltage now (V): the supply, or the sagged level during a brown-out."""
         return self._sag[0] if self._sag is not None else self.bus_voltage
 
+    @property
+    def last_cmd_seq(self) -> int:
+        """Sequence number of the last coil command (or STEP) applied."""
+        return int(self._lib.tjh_board_last_cmd_seq(self._b))
+
+    def coils_enabled(self) -> bool:
+        return bool(self._lib.tj_board_coils_enabled(self._b))
+
+    def status_flags(self) -> int:
+        return int(self._lib.tj_board_status(self._b))
+
+    def _on_write(self, ctx, data, n) -> None:
+        self._out += ctypes.string_at(data, n)
+
+    def _on_core_telemetry(self, ctx, t) -> None:
+        """After each TELEMETRY the core sends: its ground truth (same sample) if asked for;
+        the log and counters for a first sending only (a lockstep resend is no new sample)."""
+        if not self._lib.tjh_board_in_resend(self._b):
+            t = t.contents
+            tel = p.Telemetry(t.t_us, tuple(t.hall), tuple(t.gyro), tuple(t.accel),
+                              tuple(t.current_ma), t.bus_mv, t.status, t.last_cmd_seq)
+            self._last_tel_t = self.t
+            self.counters.telemetry_sent += 1
+            if self.on_telemetry is not None:
+                self.on_telemetry(tel)
+        cfg = self._lib.tjh_board_config(self._b).contents
+        if self._truth is not None and cfg.flags & p.CONFIG_GROUND_TRUTH:
+            mid, payload = p.encode_payload(self._truth)
+            self._lib.tj_board_send(self._b, mid, payload, len(payload))
+
+    def _sync_counters(self) -> None:
+        c, mine = self._counters.contents, self.counters
+        new = int(c.commands) - mine.commands
+        if new > 0 and self._last_tel_t is not None and len(mine.command_latency) < 100_000:
+            t_cmd = self._lib.tjh_board_last_cmd_us(self._b) * 1e-6   # board time applied
+            mine.command_latency += [t_cmd - self._last_tel_t] * new
+        mine.commands = int(c.commands)
+        mine.voltage_limited = int(c.voltage_limited)
+        mine.overcurrent_ticks = int(c.overcurrent_ticks)
+        mine.configs = int(c.configs)
+        mine.configs_rejected = int(c.configs_rejected)
+        mine.steps = int(c.steps)
+        mine.resends = int(c.resends)
+        mine.stale_steps = int(c.stale_steps)
+        if int(c.trips) > self._trips_seen:
+            self._trips_seen = int(c.trips)
+            mine.trips.append(WatchdogTrip(c.last_trip_cmd_us * 1e-6, c.last_trip_us * 1e-6))
+
+    # ------------------------------------------------------------------ host side
     def brownout(self, volts: float, seconds: float) -> None:
         """The bus sags to ``volts`` (V, in [0, the supply]) for ``seconds`` of board time."""
         if not (math.isfinite(volts) and 0.0 <= volts <= self.bus_voltage):
@@ -177,16 +263,18 @@ class Board:
         self.brownouts += 1
 
     def receive(self, data: bytes) -> None:
-        """Bytes from the host, handled at the current board time."""
-        for f in self.parser.feed(data):
-            self._handle(f)
-        s = self.parser.stats
-        for code, counters in _RX_ERRORS.items():
-            n = sum(getattr(s, c) for c in counters)
-            if n > self._rx_seen[code]:
-                self._rx_seen[code] = n
-                self._status_sticky |= p.STATUS_RX_ERRORS
-                self._error(code, 0, n)
+        """Bytes from the host, handled at the current board time (lockstep: a STEP among
+        them runs its period before the bytes behind it are handled)."""
+        data = bytes(data)
+        while True:
+            used = int(self._lib.tj_board_receive(self._b, data, len(data)))
+            self._sync_counters()
+            data = data[used:]
+            due = int(self._lib.tj_board_ticks_due(self._b))
+            for _ in range(due):
+                self.tick()
+            if not data or not (used or due):
+                return
 
     def take_output(self) -> bytes:
         """Bytes for the host produced since the last call."""
@@ -194,126 +282,19 @@ class Board:
         self._out.clear()
         return out
 
-    def _send(self, msg: p.Message, msg_id: Optional[int] = None) -> None:
-        self._out += self.seq.frame(msg, msg_id)
-
-    def _error(self, code: int, seq: int, count: int) -> None:
-        last = self._error_t.get(code)
-        if last is not None and self.t - last < ERROR_HOLDOFF_S:
-            return
-        self._error_t[code] = self.t
-        self._send(p.ErrorReport(code, seq, min(count, 0xFFFF)))
-
-    def _handle(self, f: p.Frame) -> None:
-        msg = f.message()
-        if isinstance(msg, p.Hello):
-            if msg.role == p.ROLE_HOST:
-                self.hellos += 1
-                self._send(p.Hello(self.session, p.ROLE_BOARD))
-        elif isinstance(msg, p.CoilCommand):
-            self._apply_command(msg, f.seq)
-        elif isinstance(msg, p.StepCommand):
-            if self.lockstep:
-                self._step(msg, f.seq)
-            else:
-                self._apply_command(msg.command, f.seq)   # a real-time board: a command
-        elif isinstance(msg, p.Config) and f.msg_id == p.MSG_CONFIG:
-            problems = msg.problems()
-            why = self._lockstep_problem(msg)
-            if problems or why:
-                self.counters.configs_rejected += 1
-                self._error(p.ERR_CONFIG_REJECTED, f.seq, self.counters.configs_rejected)
-                return
-            if not self.has_ground_truth:
-                msg.ground_truth = False
-            msg.lockstep = self.lockstep   # the acknowledgement says what is in force
-            self.config = msg
-            self.configured = True
-            # Restart the telemetry grid at the new rate from the next grid point.
-            self._next_telemetry_k = int(math.floor(
-                (self.t + 0.5 * self.sim.dt) * msg.telemetry_hz)) + 1
-            self.counters.configs += 1
-            self._send(msg, p.MSG_CONFIG_ACK)
-            if self.waiting:
-                self.resend()   # the host is configured: it takes the waiting step now
-        # Heartbeats from the host prove the link only; they do not feed the watchdog.
-
-    def _lockstep_problem(self, cfg: p.Config) -> str:
-        """Why a lockstep board cannot run a configuration ('' if it can)."""
-        if not self.lockstep:
-            return ''
-        n = _ticks(1.0 / cfg.telemetry_hz, self.sim.dt)
-        if n is None or n < 1:
-            return (f'lockstep: the telemetry period 1/{cfg.telemetry_hz} s must be a whole '
-                    f'number of ticks of {self.sim.dt} s')
-        if self._delay_ticks > n:
-            return (f'lockstep: the command delay {self.command_delay} s exceeds the telemetry '
-                    f'period 1/{cfg.telemetry_hz} s')
-        return ''
-
-    # ------------------------------------------------------------------ lockstep
-    @property
-    def waiting(self) -> bool:
-        """Lockstep: a telemetry has been sent and its answer not yet taken."""
-        return self._pending is not None
-
     def resend(self) -> None:
         """Lockstep: send the waiting telemetry (and its ground truth) again, new sequence
         numbers, the status flags of now; the sample itself is not taken again."""
-        if self._pending is None:
-            return
-        tel, truth = self._pending
-        self._send(dataclasses.replace(tel, status=self.status_flags(),
-                                       last_cmd_seq=self._last_cmd_seq))
-        self._status_sticky = 0
-        if truth is not None and self.config.ground_truth:
-            self._send(truth)
-        self.counters.resends += 1
-
-    def _step(self, msg: p.StepCommand, seq: int) -> None:
-        """Lockstep: the answer to the waiting telemetry runs one period; any other is
-        stale."""
-        if self._pending is None or msg.t_us != self._pending[0].t_us:
-            self.counters.stale_steps += 1
-            return
-        self._pending = None
-        n = _ticks(1.0 / self.config.telemetry_hz, self.sim.dt)
-        for _ in range(self._delay_ticks):
-            self.tick()
-        self._apply_command(msg.command, seq)
-        for _ in range(n - self._delay_ticks):
-            self.tick()
-        self.counters.steps += 1
-        self._send_telemetry()
-
-    def _apply_command(self, cmd: p.CoilCommand, seq: int) -> None:
-        self.counters.commands += 1
-        lim = min(self.config.max_voltage, self.bus_voltage)
-        v = np.asarray(cmd.volts, dtype=float)
-        if np.any(np.abs(v) > lim):
-            self.counters.voltage_limited += 1
-            self._status_sticky |= p.STATUS_VOLTAGE_LIMITED
-            v = np.clip(v, -lim, lim)
-        self._volts = v
-        self._enable = np.array(cmd.enable, dtype=bool)
-        self._mode = cmd.drive_mode
-        self._last_cmd_t = self.t
-        self._last_cmd_seq = seq
-        self._tripped = False
-        if self._last_tel_t is not None and len(self.counters.command_latency) < 100_000:
-            self.counters.command_latency.append(self.t - self._last_tel_t)
+        self._lib.tj_board_resend(self._b)
+        self._sync_counters()
 
     # ------------------------------------------------------------------ time
     def boot(self) -> None:
-        """Power on: the HELLO and the sample of board time 0 (once)."""
+        """Power on: the core's boot (HELLO, the sample of board time 0), once."""
         if self._booted:
             return
         self._booted = True
-        self._send(p.Hello(self.session, p.ROLE_BOARD))   # the boot announcement
-        if self.lockstep:
-            self._send_telemetry()   # then wait for its answer
-        elif self._next_telemetry_k == 0:
-            self._emit()  # the sample of board time 0
+        self._lib.tj_board_boot(self._b, ctypes.byref(self._sensors()))
 
     def advance_to(self, t: float) -> int:
         """Real time: run ticks until board time reaches ``t`` (s); returns the number of
@@ -329,79 +310,46 @@ class Board:
         return n
 
     def tick(self) -> None:
-        """One integration step: watchdog, limits, physics, then what is due to send."""
-        dt = self.sim.dt
-        self._watchdog()
+        """One tick: the core's limits on the currents now, the physics with its drive (at
+        most the bus voltage now: a brown-out), then the core's frames with the sensors after
+        the step, sampled only when a telemetry is due (so the sensor noise is drawn once per
+        telemetry). A frozen firmware (a stall) sends nothing; its board time and watchdog go
+        on."""
+        d = self._drive
+        self._lib.tj_board_tick_begin(self._b, ctypes.byref(self._sensors(True)),
+                                      ctypes.byref(d))
         if self._sag is not None and self.t + 1e-9 >= self._sag[1]:
             self._sag = None
         bus = self.bus_now
-        volts = np.clip(np.where(self._enable, self._volts, 0.0), -bus, bus)
-        cur = self.sim.currents()
-        over = np.abs(cur) > self.config.max_current
-        if np.any(over):
-            self.counters.overcurrent_ticks += 1
-            self._status_sticky |= p.STATUS_OVERCURRENT
-            volts = np.where(over, 0.0, volts)
-            self._error(p.ERR_OVERCURRENT, 0, self.counters.overcurrent_ticks)
+        volts = np.clip([d.mv[k] * p.VOLT_LSB if d.on_mask >> k & 1 else 0.0
+                         for k in range(p.N_JOINTS)], -bus, bus)
         self.applied = volts
-        self.sim.step(dt, voltages=volts, drive_mode=p_mode_name(self._mode))
-        if not self.frozen:
-            self._emit()
+        self.sim.step(self.sim.dt, voltages=volts,
+                      drive_mode='burst' if d.drive_mode == 1 else 'cruise')
+        if self.frozen:
+            self._lib.tj_board_tick_end_silent(self._b)
+        else:
+            due = self._lib.tj_board_telemetry_due(self._b)
+            self._lib.tj_board_tick_end(self._b, ctypes.byref(self._sensors(not due)))
+        self._sync_counters()
 
-    def _watchdog(self) -> None:
-        if self._tripped or self._last_cmd_t is None or not self._enable.any():
-            return
-        timeout = self.config.watchdog_ms * 1e-3
-        if self.t - self._last_cmd_t >= timeout - 1e-9:
-            self._tripped = True
-            self._status_sticky |= p.STATUS_WATCHDOG
-            self._enable[:] = False
-            self._volts[:] = 0.0
-            self.counters.trips.append(WatchdogTrip(self._last_cmd_t, self.t))
-            self._send(p.ErrorReport(p.ERR_WATCHDOG, self._last_cmd_seq,
-                                     min(len(self.counters.trips), 0xFFFF)))
+    # ------------------------------------------------------------------ the fish's sensors
+    def _sensors(self, currents_only: bool = False) -> fc.Sensors:
+        """The sensors for the core: the coil currents and the bus only (no noise drawn), or
+        a full sample (and its ground truth, kept for the telemetry hook)."""
+        if currents_only:
+            s = fc.Sensors()
+            s.hall[:] = [p.HALL_ZERO] * p.N_JOINTS
+            s.current_ma[:] = [_sat16(i / p.CURRENT_LSB) for i in self.sim.currents()]
+            s.bus_mv = int(round(self.bus_now / p.BUS_LSB)) & 0xFFFF
+            return s
+        hall, gyro, accel, cur, bus_mv, self._truth = self.sample()
+        u16, i16 = ctypes.c_uint16 * 3, ctypes.c_int16 * 3
+        return fc.Sensors(u16(*hall), i16(*gyro), i16(*accel), i16(*cur), bus_mv)
 
-    def coils_enabled(self) -> bool:
-        return bool(self._enable.any()) and not self._tripped
-
-    def _emit(self) -> None:
-        # Telemetry on a grid of the telemetry period from board time 0 (no drift): the
-        # first tick at or after each grid point (lockstep: sent by the step itself).
-        period = 1.0 / self.config.telemetry_hz
-        k = int(math.floor((self.t + 0.5 * self.sim.dt) / period))
-        if k >= self._next_telemetry_k and not self.lockstep:
-            self._next_telemetry_k = k + 1
-            self._send_telemetry()
-        if self.t + 1e-9 >= self._next_heartbeat_t:
-            self._next_heartbeat_t = self.t + HEARTBEAT_PERIOD_S
-            state = 2 if self._tripped else (1 if self.coils_enabled() else 0)
-            self._send(p.Heartbeat(self.t_us(), state))
-
-    def status_flags(self) -> int:
-        s = self._status_sticky
-        if self.coils_enabled():
-            s |= p.STATUS_COILS_ENABLED
-        if self._tripped:
-            s |= p.STATUS_WATCHDOG
-        if self.configured:
-            s |= p.STATUS_CONFIGURED
-        return s
-
-    def _send_telemetry(self) -> None:
-        tel, truth = self.sample()
-        self._status_sticky = 0  # sticky flags cover one telemetry period
-        self._send(tel)
-        self._last_tel_t = self.t
-        self.counters.telemetry_sent += 1
-        if self.on_telemetry is not None:
-            self.on_telemetry(tel)
-        if truth is not None:
-            self._send(truth)
-        if self.lockstep:
-            self._pending = (tel, truth)
-
-    def sample(self) -> Tuple[p.Telemetry, Optional[p.GroundTruth]]:
-        """Raw telemetry (and ground truth if asked for) at the current state."""
+    def sample(self):
+        """The raw sensor readings now: Hall counts, gyro, accelerometer (MPU6050 raw), coil
+        currents (mA), bus voltage (mV), and the ground truth if asked for (else None)."""
         r = self.sim.read_sensors()
         res = 2.0 * math.pi / p.HALL_COUNTS
         hall = tuple(int(round(a / res) + p.HALL_ZERO) % p.HALL_COUNTS for a in r.joint_angles)
@@ -410,36 +358,12 @@ class Board:
         ay = _sat16(r.accel[1] / GRAVITY / p.ACCEL_LSB_G)
         az = _sat16(1.0 / p.ACCEL_LSB_G)
         cur = tuple(_sat16(i / p.CURRENT_LSB) for i in self.sim.currents())
-        t_us = self.t_us()
-        tel = p.Telemetry(t_us, hall, (0, 0, gz), (ax, ay, az), cur,
-                          int(round(self.bus_now / p.BUS_LSB)) & 0xFFFF,
-                          self.status_flags(), self._last_cmd_seq)
         truth = None
-        if self.config.ground_truth and self.has_ground_truth:
-            truth = p.GroundTruth(t_us, tuple(float(v) for v in r.odom_pose),
+        if self.has_ground_truth and self.config.ground_truth:
+            truth = p.GroundTruth(self.t_us(), tuple(float(v) for v in r.odom_pose),
                                   tuple(float(v) for v in r.odom_twist))
-        return tel, truth
-
-
-# Error code -> the parser counters it reports (all frames the board could not use).
-_RX_ERRORS = {p.ERR_BAD_CRC: ('bad_crc',), p.ERR_BAD_LENGTH: ('bad_length',),
-              p.ERR_UNKNOWN_ID: ('unknown_id',), p.ERR_BAD_VERSION: ('bad_version', 'v1_frames')}
-
-
-def _ticks(duration: float, dt: float) -> Optional[int]:
-    """The whole number of ticks of dt in duration (None if it is not one, or negative)."""
-    n = round(duration / dt)
-    if n < 0 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
-        return None
-    return int(n)
-
-
-def p_mode_name(code: int) -> str:
-    return 'burst' if code == 1 else 'cruise'
-
-
-def _sat16(x: float) -> int:
-    return max(-32768, min(32767, int(round(x))))
+        return (hall, (0, 0, gz), (ax, ay, az), cur,
+                int(round(self.bus_now / p.BUS_LSB)) & 0xFFFF, truth)
 
 
 class LinkFaults:

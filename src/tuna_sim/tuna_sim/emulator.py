@@ -6,8 +6,10 @@
 
 With --link it opens a pseudo-terminal, puts it in raw mode and makes PATH a symlink to the
 terminal's device (/dev/pts/N): the bridge opens PATH like a USB serial adapter. The board
-core (tuna_sim.board.Board) speaks the protocol of tuna_joint_control.protocol
-(docs/protocol.md; a HELLO at start and in answer to each HELLO of the host). --seed N seeds
+(tuna_sim.board.Board) is the firmware's own C core (firmware/core, through ctypes) with the
+fish's physics behind it: it speaks the protocol of tuna_joint_control.protocol
+(docs/protocol.md; a HELLO at boot and in answer to each HELLO of the host) as the fish's
+firmware does, lockstep included (the core's emulator extension). --seed N seeds
 the sensor noise (as `tuna run --seed N` seeds the simulator's) and, with N + 1, the faults.
 
 Timing (--timing):
@@ -92,7 +94,6 @@ import numpy as np
 from tuna_joint_control import protocol as p
 
 from .board import Board, LinkFaults, TIMINGS
-from .firmware_board import FirmwareBoard
 from .params import COMMAND_DELAY_S, FishParams
 from .simulator import FishSimulator
 
@@ -300,12 +301,9 @@ class Emulator:
         if self.log:
             self.log.write('t_us,hall1,hall2,hall3,gyro_x,gyro_y,gyro_z,accel_x,accel_y,'
                            'accel_z,status\n')
-        # --core firmware: the firmware's C core (firmware/core) behind the same interface
-        self.board_class = FirmwareBoard if args.core == 'firmware' else Board
-        self.board = self.board_class(sim, args.bus_voltage,
-                                      ground_truth=not args.no_ground_truth,
-                                      on_telemetry=self._log_telemetry, timing=args.timing,
-                                      command_delay=args.command_delay)
+        self.board = Board(sim, args.bus_voltage, ground_truth=not args.no_ground_truth,
+                           on_telemetry=self._log_telemetry, timing=args.timing,
+                           command_delay=args.command_delay)
         self.resend_timeout = args.resend_timeout
         self.faults = LinkFaults(args.fault_rate, args.drop_rate, seed=args.seed + 1)
         self.link = Link(args.link, args.port, args.baud)
@@ -408,10 +406,10 @@ class Emulator:
             raise ValueError('reset: real time only (a lockstep board\'s time is the run\'s)')
         self.old_trips += [[tr.last_command_t + b.t0, tr.trip_t + b.t0]
                            for tr in b.counters.trips]
-        self.board = self.board_class(b.sim, self.args.bus_voltage,
-                                      ground_truth=not self.args.no_ground_truth,
-                                      on_telemetry=self._log_telemetry, timing=b.timing,
-                                      command_delay=self.args.command_delay)
+        self.board = Board(b.sim, self.args.bus_voltage,
+                           ground_truth=not self.args.no_ground_truth,
+                           on_telemetry=self._log_telemetry, timing=b.timing,
+                           command_delay=self.args.command_delay)
         self.wall0 += b.t   # the new board's clock starts at 0 now
         self.board.boot()
         self.resets += 1
@@ -493,6 +491,7 @@ class Emulator:
                 self.close()
             return 0
         dt = self.board.sim.dt
+        self.board.boot()   # as the firmware boots: its HELLO and the sample of time 0
         self.wall0 = time.monotonic()
         try:
             while self.running:
@@ -584,9 +583,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--timing', choices=TIMINGS, default='realtime',
                     help='realtime: board time follows the wall clock; lockstep: one telemetry '
                          'period per answer of the host (deterministic)')
-    ap.add_argument('--core', choices=('python', 'firmware'), default='python',
-                    help='the board logic: python (tuna_sim.board) or firmware (the '
-                         'firmware\'s C core through ctypes, real time only; docs/firmware.md)')
     ap.add_argument('--command-delay', type=float, default=COMMAND_DELAY_S,
                     help='lockstep: board time from a telemetry to its answer taking effect, '
                          's (the simulator\'s command_delay)')
@@ -619,8 +615,6 @@ def validate(a: argparse.Namespace) -> list:
         problems.append('--resend-timeout must be in [0.001, 60] s')
     if a.seed < 0:
         problems.append('--seed must not be negative')
-    if a.core == 'firmware' and a.timing == 'lockstep':
-        problems.append('--core firmware runs on real time only (lockstep: --core python)')
     if a.faults:
         try:
             load_schedule(a.faults, a.fault_rate, a.drop_rate)
