@@ -27,30 +27,13 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TUNA = os.path.join(ROOT, 'tuna')
 DOMAIN_BASE = 190   # domains 190.. are this bench's
+sys.path.insert(0, os.path.join(ROOT, 'tests'))
+from procs import node_pids, proc_sample  # noqa: E402
 
 
 def _rss_kib(pid: int) -> int:
-    with open(f'/proc/{pid}/status', encoding='ascii') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1])
-    return 0
-
-
-def _recorder_pid(run_dir):
-    """The pid of the run's recorder process (its command line names the run's parameter
-    file and the node name recorder)."""
-    pids = subprocess.run(['pgrep', '-f', f'params-file {run_dir}/'], capture_output=True,
-                          text=True).stdout.split()
-    for pid in map(int, pids):
-        try:
-            with open(f'/proc/{pid}/cmdline', 'rb') as f:
-                args = f.read().split(b'\0')
-        except OSError:
-            continue
-        if b'__node:=recorder' in args:
-            return pid
-    return None
+    sample = proc_sample(pid)
+    return sample[0] // 1024 if sample else 0
 
 
 def run(name: str, runs: str, duration: float, domain: int, every: float, extra) -> dict:
@@ -64,7 +47,7 @@ def run(name: str, runs: str, duration: float, domain: int, every: float, extra)
     pid = None
     t0 = time.monotonic()
     while proc.poll() is None:
-        pid = pid or _recorder_pid(run_dir)
+        pid = pid or node_pids(run_dir).get('recorder')
         if pid:
             try:
                 samples.append((time.monotonic() - t0, _rss_kib(pid)))

@@ -2,8 +2,10 @@
 
 import glob
 import os
+import signal
 import subprocess
 import sys
+import time
 
 from mcap.reader import make_reader
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
@@ -17,6 +19,27 @@ _domains = iter(range(1 + os.getpid() % 50 * 4, 1000))
 def next_domain() -> int:
     """A DDS domain of its own for each graph, so tests never see each other."""
     return next(_domains) % 200 + 1
+
+
+RECORDER = os.path.join(ROOT, 'install', 'tuna_bringup', 'lib', 'tuna_bringup', 'recorder')
+
+
+def replay_recorded(source, out, *replay_args, env) -> subprocess.CompletedProcess:
+    """`tuna replay source *replay_args` into a recorder of its own (simulated time, from the
+    replayed /clock) writing ``out``; the recorder is stopped with Ctrl-C a second after the
+    replay ends. Returns the replay's result."""
+    rec = subprocess.Popen(
+        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
+         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        p = tuna('replay', source, *replay_args, '--wait-for-subscribers', 30, env=env,
+                 timeout=120)
+        time.sleep(1.0)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        rec.wait(timeout=30)
+    return p
 
 
 def tuna(*args, timeout=300, check=True, env=None, **kw) -> subprocess.CompletedProcess:

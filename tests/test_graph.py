@@ -5,7 +5,8 @@ import signal
 import subprocess
 import time
 
-from conftest import by_topic, next_domain, ROOT, same_messages, tuna
+from conftest import (by_topic, next_domain, RECORDER, replay_recorded, ROOT, same_messages,
+                      tuna)
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import pytest
@@ -26,7 +27,6 @@ GRAPH_TOPICS = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom',
                 '/tuna/gait_command'] + [
     f'/tuna/joint{i}/{kind}' for i in (1, 2, 3)
     for kind in ('reference', 'coil_command', 'swing_estimate')]
-RECORDER = os.path.join(ROOT, 'install', 'tuna_bringup', 'lib', 'tuna_bringup', 'recorder')
 TALKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'talker.py')
 RATE_100 = ['/clock', '/tuna/joint_states', '/tuna/imu', '/tuna/odom'] + [
     f'/tuna/joint{i}/{kind}' for i in (1, 2, 3) for kind in ('reference', 'coil_command')]
@@ -109,18 +109,8 @@ def test_record_replay_record_round_trip(default_run, tmp_path):
     domain = next_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     out = tmp_path / 'again' / 'again.mcap'
-    rec = subprocess.Popen(
-        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
-         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        p = tuna('replay', os.path.join(run_dir, 'base.mcap'), '--rate', 2,
-                 '--wait-for-subscribers', 30, env=env, timeout=120)
-        assert 'replayed' in p.stdout
-        time.sleep(1.0)
-    finally:
-        rec.send_signal(signal.SIGINT)
-        rec.wait(timeout=30)
+    p = replay_recorded(os.path.join(run_dir, 'base.mcap'), out, '--rate', 2, env=env)
+    assert 'replayed' in p.stdout
     first = _mcap_by_topic(os.path.join(run_dir, 'base.mcap'))
     second = _mcap_by_topic(str(out))
     for topic in GRAPH_TOPICS:
@@ -273,17 +263,8 @@ def test_replay_selects_topics_and_a_time_window(default_run, tmp_path):
     _, run_dir = default_run
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
     out = tmp_path / 'part' / 'part.mcap'
-    rec = subprocess.Popen(
-        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
-         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        tuna('replay', run_dir, '--topics', '/tuna/odom', '--start', 1.0, '--end', 2.0,
-             '--rate', 2, '--wait-for-subscribers', 30, env=env, timeout=120)
-        time.sleep(1.0)
-    finally:
-        rec.send_signal(signal.SIGINT)
-        rec.wait(timeout=30)
+    replay_recorded(run_dir, out, '--topics', '/tuna/odom', '--start', 1.0, '--end', 2.0,
+                    '--rate', 2, env=env)
     got = _mcap_by_topic(str(out))
     assert set(got) >= {'/tuna/odom', '/clock'}
     assert not any(t.startswith('/tuna/joint') for t in got)

@@ -21,8 +21,8 @@ import time
 
 from conftest import next_domain
 import faultrig
+from procs import kill_leftovers, node_pids
 import pytest
-import soakrig
 from tuna_sim.emulator import control
 
 STOP_S = 2.0
@@ -51,7 +51,7 @@ def _kill_mid_run(tmp_path, victim):
         while not control(emu.ctl, 'status')['coils_enabled']:   # the graph drives
             assert run.poll() is None and time.monotonic() < end, 'the graph never drove'
             time.sleep(0.02)
-        pids = soakrig.node_pids(run_dir)
+        pids = node_pids(run_dir)
         assert victim in pids, f'no process named {victim}: {sorted(pids)}'
         before = control(emu.ctl, 'status')
         t_kill = time.monotonic()
@@ -67,7 +67,7 @@ def _kill_mid_run(tmp_path, victim):
         if run.poll() is None:
             run.kill()
             run.wait()
-        left = soakrig.kill_leftovers(run_dir)
+        left = kill_leftovers(run_dir)
         emu.stop()
     assert not left, f'nodes left running after the launcher ended: {left}'
     with open(emu.log, encoding='utf-8') as f:

@@ -9,8 +9,9 @@ import signal
 import subprocess
 import time
 
-from conftest import next_domain, ROOT, tuna
+from conftest import next_domain, replay_recorded, ROOT, tuna
 from mcap.reader import make_reader
+from procs import node_pids
 import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from tuna_bringup.bagfile import RecordingReader, rosbag2_decode_problems
@@ -108,22 +109,6 @@ def test_the_summary_of_a_split_run_is_the_unsplit_runs(default_run, split_run):
     assert f'({len(split["files"])} files)' in info and 'Closed:           yes' in info
 
 
-def _recorder_pid(run_dir):
-    """The pid of the run's recorder process (its command line names the run's parameter
-    file and the node name recorder)."""
-    pids = subprocess.run(['pgrep', '-f', f'params-file {run_dir}/'], capture_output=True,
-                          text=True).stdout.split()
-    for pid in map(int, pids):
-        try:
-            with open(f'/proc/{pid}/cmdline', 'rb') as f:
-                args = f.read().split(b'\0')
-        except OSError:
-            continue
-        if b'__node:=recorder' in args:
-            return pid
-    return None
-
-
 def test_a_recorder_killed_after_two_splits_leaves_the_closed_files_whole(runs_dir):
     run_dir = os.path.join(runs_dir, 'killed')
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
@@ -143,7 +128,7 @@ def test_a_recorder_killed_after_two_splits_leaves_the_closed_files_whole(runs_d
                 pass
             time.sleep(0.2)
         assert proc.poll() is None, proc.communicate()
-        pid = _recorder_pid(run_dir)
+        pid = node_pids(run_dir).get('recorder')
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
         out, err = proc.communicate(timeout=120)
@@ -181,23 +166,11 @@ def test_a_recorder_killed_after_two_splits_leaves_the_closed_files_whole(runs_d
     assert left.stdout == b'', 'nodes left running'
 
 
-RECORDER = os.path.join(ROOT, 'install', 'tuna_bringup', 'lib', 'tuna_bringup', 'recorder')
-
-
 def test_replay_and_report_read_every_file_of_a_split_bag(split_run, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
     out = tmp_path / 'part' / 'part.mcap'
-    rec = subprocess.Popen(
-        [os.path.join(ROOT, 'scripts', 'with-env'), RECORDER, '--ros-args',
-         '-p', f'output:={out}', '-p', 'use_sim_time:=true'],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        tuna('replay', split_run, '--topics', '/tuna/odom', '--start', 0.5, '--end', 2.5,
-             '--rate', 4, '--wait-for-subscribers', 30, env=env, timeout=120)
-        time.sleep(1.0)
-    finally:
-        rec.send_signal(signal.SIGINT)
-        rec.wait(timeout=30)
+    replay_recorded(split_run, out, '--topics', '/tuna/odom', '--start', 0.5, '--end', 2.5,
+                    '--rate', 4, env=env)
     got = [bytes(m.data) for m in RecordingReader(str(out)).messages(['/tuna/odom'])]
     # The recorded odometry of the window, selected with the mcap library file by file: it
     # spans several files of the bag.
