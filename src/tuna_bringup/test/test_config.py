@@ -2,6 +2,7 @@
 
 import pytest
 from tuna_bringup import config
+from tuna_joint_control import node_params as controller_params
 
 
 def test_defaults_are_valid_and_the_papers_gait():
@@ -248,6 +249,19 @@ def test_bus_voltage_and_joint_count_refused_with_all_reasons():
         config.load_config(None, {'backend': 'hbridge',
                                   'gait': {'amplitudes': [0.1] * 4, 'offsets': [0.0] * 4}})
     assert 'the board has 3 joints' in str(err.value)
+
+
+def test_what_the_bridge_would_refuse_is_refused_before_a_start():
+    # The bridge's own parameter table: a telemetry rate the board cannot give.
+    with pytest.raises(ValueError) as err:
+        config.load_config(None, {'backend': 'hbridge', 'sim': {'control_rate': 2000.0}})
+    assert ("sim.control_rate: the hbridge_bridge node's telemetry_rate = 2000 is outside "
+            "[10, 1000] Hz") in str(err.value)
+    assert controller_params.hbridge_problems({'reconnect_min': 2.0, 'reconnect_max': 1.0}) \
+        == ['reconnect_max = 1.0 must not be below reconnect_min = 2.0']
+    assert controller_params.hbridge_problems({'joint_direction': [1.0, 0.5, 1.0]})[0] \
+        .startswith('calibration refused: ')
+    assert controller_params.hbridge_problems({}) == []
 
 
 def test_a_badly_typed_value_does_not_hide_the_other_reasons():

@@ -47,6 +47,8 @@ NODE_PARAMS = {
     ('tuna_sim', 'sim'): (sim_params.SIM, sim_params.problems),
     ('tuna_cpg', 'cpg'): (cpg_params.CPG, cpg_params.problems),
     ('tuna_joint_control', 'joint_controller'): (controller_params.CONTROLLER, None),
+    ('tuna_joint_control', 'hbridge_bridge'): (controller_params.HBRIDGE,
+                                               controller_params.hbridge_problems),
     ('tuna_description', 'state_publisher'): (state_publisher_params.STATE_PUBLISHER,
                                               state_publisher_params.problems),
     ('tuna_bringup', 'recorder'): (recorder_params.RECORDER, recorder_params.problems),
@@ -230,7 +232,7 @@ def node_problems(cfg: Dict[str, Any]) -> List[str]:
         specs, across = NODE_PARAMS.get((node.package, node.executable), ({}, None))
         if node.executable == 'hbridge_bridge' and params['n_joints'] != BOARD_JOINTS:
             out.append(f'gait.amplitudes: the board has {BOARD_JOINTS} joints '
-                       f'(got {params["n_joints"]} amplitudes)')
+                       f'(got {params.pop("n_joints")} amplitudes)')
         for key, value in params.items():
             spec = specs.get(key)
             why = spec.problem(value) if spec is not None else ''

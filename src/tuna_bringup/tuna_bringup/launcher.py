@@ -94,6 +94,7 @@ CONFIG_SOURCE = {
     'mode': 'controller.mode', 'estimator': 'controller.estimator', 'pairing': 'backend',
     'schedule': 'schedule',
     'max_bag_size': 'recording.max_bag_size', 'max_bag_duration': 'recording.max_bag_duration',
+    'rearm_after_fault': 'rearm_after_fault',
 }
 
 

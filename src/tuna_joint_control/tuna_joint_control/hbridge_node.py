@@ -64,7 +64,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
@@ -74,15 +73,14 @@ from std_srvs.srv import Trigger
 from tuna_common import names, qos
 from tuna_common.diagnostics import status_array
 from tuna_common.node_main import run
-from tuna_common.params import declare
+from tuna_common.params import declare_spec
 from tuna_common.start_gate import StartGate
 from tuna_msgs.msg import CoilCommand, CoilState
 
 from . import protocol as p
 from .measurements import battery_state, BATTERY_RATE_HZ, coil_state
-from .hbridge import (Arming, Calibration, CommandGuard, DEFAULT_TIMING, Handshake,
-                      INITIAL_STATES, Lockstep, PeerRefused, REARM_AFTER_FAULT,
-                      telemetry_problem, TIMINGS)
+from .hbridge import Arming, CommandGuard, Handshake, Lockstep, PeerRefused, telemetry_problem
+from .node_params import calibration, HBRIDGE, hbridge_problems
 
 HEARTBEAT_PERIOD_S = 0.1
 CONFIG_RETRY_S = 0.5
@@ -96,82 +94,20 @@ class HBridgeNode(LifecycleNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('hbridge', **kwargs)   # kwargs: tuna_common.compose
-        self.n = declare(self, 'n_joints', 3, 'number of joints (the board has 3 bridges)',
-                         3, 3, read_only=True)
-        self.port = declare(self, 'port', '/dev/ttyUSB0', 'serial device of the board',
-                            read_only=True)
-        self.prefix = declare(self, 'frame_prefix', '',
-                              "prefix of the frame ids ('' or e.g. 'fish2/')", read_only=True)
-        if names.frame_prefix_problem(self.prefix):
-            raise ValueError(names.frame_prefix_problem(self.prefix))
-        self.baud = declare(self, 'baud', p.DEFAULT_BAUD, 'baud rate', 9600, 4_000_000,
-                            read_only=True)
-        rate = declare(self, 'telemetry_rate', 100, 'telemetry rate asked of the board',
-                       10, 1000, unit='Hz', read_only=True)
-        self.cmd_timeout = declare(self, 'command_timeout', 0.1,
-                                   'coil-command age after which a joint is switched off',
-                                   0.01, 1.0, unit='s', read_only=True)
-        wd = declare(self, 'board_watchdog', 0.1,
-                     'silence after which the board cuts the coils on its own',
-                     0.01, 1.0, unit='s', read_only=True)
-        vmax = declare(self, 'max_voltage', 13.5, 'limit of every commanded coil voltage',
-                       0.0, p.MAX_VOLTAGE_WIRE, unit='V', read_only=True)
-        imax = declare(self, 'max_current', 12.0, 'coil current at which the board cuts',
-                       0.0, 32.767, unit='A', read_only=True)
-        self.want_truth = declare(self, 'ground_truth', True,
-                                  'ask for ground truth (emulator) and publish odom',
-                                  read_only=True)
-        self.backoff_min = declare(self, 'reconnect_min', 0.05, 'first reconnect delay',
-                                   0.01, 10.0, unit='s', read_only=True)
-        self.backoff_max = declare(self, 'reconnect_max', 1.0, 'longest reconnect delay',
-                                   0.01, 60.0, unit='s', read_only=True)
-        self.link_timeout = declare(self, 'link_timeout', 0.5,
-                                    'silence of the board after which the port is reopened',
-                                    0.05, 10.0, unit='s', read_only=True)
-        zero = declare(self, 'hall_zero_counts', [p.HALL_ZERO] * 3,
-                       'Hall count of each straight joint', read_only=True)
-        direction = declare(self, 'joint_direction', [1.0, 1.0, 1.0],
-                            'sign of each Hall sensor (+1 or -1)', read_only=True)
-        gyro_lsb = declare(self, 'gyro_lsb', Calibration.gyro_lsb, 'gyro scale', 1e-9, 1.0,
-                           unit='rad/s per count', read_only=True)
-        accel_lsb = declare(self, 'accel_lsb', Calibration.accel_lsb, 'accelerometer scale',
-                            1e-9, 1.0, unit='m/s^2 per count', read_only=True)
-        gyro_bias = declare(self, 'gyro_bias', [0.0, 0.0, 0.0], 'gyro bias x, y, z',
-                            unit='rad/s', read_only=True)
-        accel_bias = declare(self, 'accel_bias', [0.0, 0.0, 0.0],
-                             'accelerometer bias x, y, z', unit='m/s^2', read_only=True)
-        self.timing = declare(self, 'timing', DEFAULT_TIMING,
-                              'realtime (the fish: wall time, board stamps) or lockstep (a '
-                              'board on simulated time: /clock from it, one answer per step)',
-                              choices=TIMINGS, read_only=True)
-        duration = declare(self, 'duration', 0.0,
-                           'lockstep: board time from which no step is answered; 0: never',
-                           0.0, 1e6, unit='s', read_only=True)
-        autostart = declare(self, 'autostart', True,
-                            'lockstep: publish the steps at once (else from hbridge/start)',
-                            read_only=True)
-        self.initial_state = declare(
-            self, 'initial_state', 'unconfigured',
-            'lifecycle state the node takes by itself at start (else a manager, the '
-            'launcher or tuna arm, drives it)', choices=INITIAL_STATES, read_only=True)
-        self.configure_timeout = declare(
-            self, 'configure_timeout', 5.0,
-            'configure (the handshake) and activate (fresh telemetry) fail if not done '
-            'within this', 0.1, 60.0, unit='s', read_only=True)
-        self.rearm = declare(self, 'rearm_after_fault', REARM_AFTER_FAULT,
-                             'arm again by itself after a fault disarmed it, once the board '
-                             'is back and configured', read_only=True)
-        self.rearm_delay = declare(self, 'rearm_delay', 0.5,
-                                   'time after a fault before arming again', 0.0, 60.0,
-                                   unit='s', read_only=True)
-        if self.backoff_max < self.backoff_min:
-            raise InvalidParameterValueException('reconnect_max', self.backoff_max,
-                                                 'must not be below reconnect_min')
-        self.cal = Calibration(list(zero), [float(d) for d in direction], gyro_lsb,
-                               accel_lsb, list(gyro_bias), list(accel_bias))
-        problems = self.cal.problems()
+        h = {k: declare_spec(self, spec) for k, spec in HBRIDGE.items()}
+        problems = hbridge_problems(h)
         if problems:
-            raise ValueError('calibration refused: ' + '; '.join(problems))
+            raise ValueError('; '.join(problems))
+        self.n, self.port, self.prefix = h['n_joints'], h['port'], h['frame_prefix']
+        self.baud, rate, wd = h['baud'], h['telemetry_rate'], h['board_watchdog']
+        self.cmd_timeout, vmax, imax = h['command_timeout'], h['max_voltage'], h['max_current']
+        self.want_truth = h['ground_truth']
+        self.backoff_min, self.backoff_max = h['reconnect_min'], h['reconnect_max']
+        self.link_timeout, self.timing = h['link_timeout'], h['timing']
+        duration, autostart = h['duration'], h['autostart']
+        self.initial_state, self.configure_timeout = h['initial_state'], h['configure_timeout']
+        self.rearm, self.rearm_delay = h['rearm_after_fault'], h['rearm_delay']
+        self.cal = calibration(h)
         lockstep = self.timing == 'lockstep'
         self.config = p.Config(int(rate), int(round(wd * 1000)), vmax, imax,
                                bool(self.want_truth), lockstep)
