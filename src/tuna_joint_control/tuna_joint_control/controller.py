@@ -10,22 +10,26 @@ theta (rad) is the measured angle, thetadot_f (rad/s) its filtered derivative
 servo reference:
 
   open_loop:   theta_r = ref.angle, thetadot_r = ref.velocity (the CPG output as given).
-  closed_loop: theta_r = x_r + A_r sin(phi + dphi),  with
-               A_r = clip(ref.amplitude + cA, 0, joint_limit),  x_r = ref.offset + cX,
-               thetadot_r = ref.velocity + w (A_r cos(phi + dphi) - ref.amplitude cos(phi)),
-               w = 2 pi ref.frequency_hz; theta_r is clipped to +-joint_limit.
+  closed_loop: theta_r = ref.angle + sX + sA sin(phi) + sQ cos(phi),
+               thetadot_r = ref.velocity + w (sA cos(phi) - sQ sin(phi)),
+               w = 2 pi ref.frequency_hz, phi the joint's CPG phase; sA, sX, sQ (rad) are
+               the smoothed corrections; at |theta_r| > joint_limit the reference holds at
+               the limit with thetadot_r = 0.
 
 Outer loops (closed_loop; once per new valid swing estimate, dt = time since the previous
 estimate): with the estimate (A_hat, x_hat, delta_hat) of the measured swing relative to the
-joint's own CPG phase,
+joint's own CPG phase, as complex amplitudes Z = A e^{i delta} on (sin phi, cos phi),
 
-  cA    = PID_A(ref.amplitude - A_hat)     (rad, limited to +-max_amplitude_correction_rad)
-  cX    = PID_X(ref.offset - x_hat)        (rad, limited to +-max_offset_correction_rad)
-  dphi += k_phi wrap(0 - delta_hat)        (rad, limited to +-max_phase_advance_rad)
+  cX     = PID_X(ref.offset - x_hat)                   (rad, +-max_offset_correction_rad)
+  theta += plant_phase_gain wrap(arg Z_hat - arg Z_r)  (the servo's phase lag, the plant's
+           phase, limited to +-max_plant_phase_rad; Z_r = ref.amplitude + sA + i sQ)
+  E      = (ref.amplitude - Z_hat) e^{-i theta}        (the error rotated back through it)
+  cA     = PID_A(Re E),  cQ = PID_Q(Im E)              (rad, +-max_amplitude_correction_rad)
 
+With swing_loop 'gait' only cX runs here (the swing is corrected upstream for all joints).
 Each joint is locked to its own oscillator phase, so the inter-joint phase differences follow
 the commanded lag when every joint's delta_hat -> 0. The corrections reach the servo through a
-first-order smoother (correction_smoothing_s) so an update never steps the reference.
+first-order smoother (correction_smoothing_s: c -> s) so an update never steps the reference.
 
 The outer plant (correction -> estimate) is nearly static with a one-update delay, so the
 default gains are mostly integral (Ki = Kp dt / Ti ~ 0.5 per update) and Td = 0. The paper's
@@ -129,8 +133,9 @@ class JointControllerConfig:
     groups) | 'fast' (per-period
     least squares); servo gains; bus_voltage (V); stale_timeout_s (s); velocity_filter_tau_s
     (s); amplitude_pid / offset_pid (None: :func:`default_outer_gains`; their output limits
-    are intersected with the correction limits); phase_gain k_phi (per update) and
-    max_phase_advance_rad; max_amplitude_correction_rad, max_offset_correction_rad;
+    are intersected with the correction limits; quadrature_pid None: the amplitude's);
+    plant_phase_gain (per update) and max_plant_phase_rad (rad) of the servo phase estimate;
+    max_amplitude_correction_rad, max_offset_correction_rad;
     joint_limit_rad (servo reference clip); correction_smoothing_s (s); resume_ramp_s (s);
     paper estimator: sample_rate_hz, fft_samples, fft_hop (None: = fft_samples);
     fast estimator: fast_periods; min_amplitude_rad below which amplitude/phase loops hold.
