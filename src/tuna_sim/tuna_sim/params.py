@@ -14,8 +14,8 @@ Sources
   fin's natural frequency in water and robot-fish literature (see :class:`BodyParams`).
 * Electromagnetic joints: coil resistance, inductance and current limit are project estimates
   from a coil design; the torque constant and the joint friction are fitted by
-  scripts/calibrate_sim.py stage (d) to Table III as the prototype was driven (see
-  :class:`EMJointParams`).
+  scripts/calibrate_sim.py stage (d) to Table III as the prototype was driven
+  (docs/calibration.md).
 
 All lengths in m, masses in kg, areas in m^2, angles in rad, voltages in V, currents in A.
 """
@@ -205,15 +205,8 @@ class FluidParams:
     ``enabled = False`` removes every fluid force (used by the conservation tests).
 
     ``cd_axial`` = 1.38 on Table I's S_x: fitted by scripts/calibrate_sim.py (with k_lift of
-    :class:`FinParams`) to the paper's Fig. 17 (ideal joints, 3 Hz, 0.3 pi, 0.26/0.26/0.12
-    rad): steady speed 0.160 m/s and 90 % rise 2.12 s (paper: 0.16 m/s after "about 2 s";
-    before the fit, C_D = 0.3, k_lift = 0.95, k_axial 0.1: 0.154 m/s, 4.75 s). The rise time
-    is (m + m_ax) over the slope of resistance minus thrust in the surge speed, so a ~2 s
-    rise needs a steep resistance. 1.38 is high for a streamlined hull (C_D ~ 0.3 on S_x, the
-    previous value); it is read as that hull value times the drag augmentation of an
-    undulating body (boundary-layer thinning, Lighthill 1971, Proc. R. Soc. B 179: factor
-    ~3-5; Ehrenstein & Eloy 2013, J. Fluid Mech. 718: ~4) plus the losses of the segment
-    gaps and the pectoral fins that the planar model lacks. With C_D = 0.3 the rise is 4.7 s.
+    :class:`FinParams`) to the paper's Fig. 17 speed and rise; read as a streamlined hull's
+    C_D ~ 0.3 times an undulating body's drag augmentation (docs/calibration.md).
     """
 
     enabled: bool = True
@@ -238,14 +231,9 @@ class FinParams:
     acting at ``force_point`` (fraction of the chord behind the fin's leading edge, the end of
     the last link). The area default is the fin's Sy of Table I (0.00346 m^2).
 
-    ``k_lift`` = pi, the 2-D thin-airfoil slope (dC_L/dalpha = 2 pi), the upper bound of the
-    fit of scripts/calibrate_sim.py (with FluidParams.cd_axial) to the Fig. 17 speed
-    0.16 m/s and ~2 s rise: the fit ends on this bound (0.160 m/s, 2.12 s). Lift-based thrust
-    falls as the forward speed lowers the fin's angle of attack, which shortens the rise.
-    Caveat: steady lifting-line theory for this fin's aspect ratio (span^2 / A ~ 1.6) gives
-    only ~1.1 (Helmbold); the excess stands for unsteady (leading-edge vortex) lift of a
-    flapping fin, and C_L peaks at pi at 45 deg, above real foils' stall values. With
-    k_lift = 1.1 a 0.16 m/s fit (C_D 0.36) rises in 4.4 s. c_d0 = 0.05 (skin friction),
+    ``k_lift`` = pi, the 2-D thin-airfoil slope (dC_L/dalpha = 2 pi), where the Fig. 17 fit
+    with FluidParams.cd_axial ends (its upper bound; docs/calibration.md: above steady
+    lifting-line theory's ~1.1, for a flapping fin's unsteady lift). c_d0 = 0.05 (skin friction),
     k_drag = 0.6 gives C_D(90 deg) = 1.25, a low-aspect-ratio flat plate broadside.
     """
 
@@ -279,29 +267,13 @@ class EMJointParams:
     Values: a coil of ~300 turns of 0.5 mm wire in a 0.3 T gap with two 26 mm active sides
     at ~30 mm lever arm gives R ~ 2.4 ohm, (air core) L ~ 3 mH (tau_e = 1.25 ms, fast
     enough for a 1 kHz PD loop on the light tail modes) and k0 ~ 0.15 N m/A. i_max = 6 A
-    per coil (inside the Maxwell study's 0-10 A). k0, b and tau_c are stage (d) of
-    scripts/calibrate_sim.py: a least-squares fit to the paper's Table III as the prototype
-    drove its joints (its FFT + PID loop acts once per 10.24 s group, so inside a 10 s trial
-    the joints run on the servo alone: the controllers' open_loop mode) and measured it (a
-    trial from rest across the 1.5 m tank: the sweep's tank_speed_mps). From the coil
-    estimate (k0 0.15, b 0.002, tau_c 0.005) it ends at k0 = 0.25152 N m/A (x 1.68: more
-    turns or a stronger gap field than the estimate), b = 0.0734 N m s/rad (the joints swing
-    under the body's skin and seals, in water) and tau_c = 0.0034 N m, with Table III MAE
-    0.014 m/s (0.040 before). The 12 cells do not determine tau_c (RMS 0.0185-0.0188 m/s
-    for any tau_c in 0 .. 0.1 N m with k0 and b refitted; four starts end at 0.012-0.064
-    N m), so the fit now holds it at this value; nor k0 from above (k0 x 1.45 .. 2.0 give
-    RMS 0.0185 with b refitted: b 0.069-0.073). ``calibrate_sim.py --identify`` measures
-    this, ``--crossval`` the fit out of sample (docs/status.md). With that
-    drive the joint amplitudes fall with frequency (joint 1: 0.25 rad at 1 Hz, 0.17 at
-    3 Hz, 0.05 at 5 Hz, commanded 0.26) and the phase
-    lags shrink (0.28 -> 0.22 pi), as the paper reports for the prototype; the closed loop
-    restores the gait. Stall torque at 13.5 V is ~1.4 N m; the closed loop's Fig. 17 gait
-    at 5 Hz differs by under 2 % in amplitude between 13.5 V and 35 V. On the servo alone
-    the bus voltage changes nothing with this joint (its servo commands stay under 13.5 V);
-    the 'coil' option (:func:`tuna_sim.coil.coil_joint`: R, L and k0 from the coil's
-    geometry scaled by the turns, friction bounded by bearing data, on a 1 kHz servo) puts
-    the amplitude loss on the voltage limit and fits Table III better in and out of sample,
-    but needs a servo the graph does not run, so it is not the default (docs/status.md).
+    per coil (inside the Maxwell study's 0-10 A). k0 = 0.25152 N m/A, b = 0.0734 N m s/rad
+    and tau_c = 0.0034 N m are stage (d) of scripts/calibrate_sim.py, a fit to the paper's
+    Table III as the prototype drove its joints (on the servo alone); tau_c is not determined
+    by the data and held; with this joint the amplitude falls with frequency through the
+    damping, not the voltage limit (docs/calibration.md). The 'coil' option
+    (:func:`tuna_sim.coil.coil_joint`) is the alternative that puts the loss on the voltage
+    limit (docs/status.md).
 
     Mechanics: viscous friction b (N m s/rad), Coulomb friction tau_c smoothed with
     tanh(thetadot / w_coulomb), hard stops at +-theta_stop as a one-sided spring-damper
@@ -365,13 +337,8 @@ class PivotParams:
     ``inertia`` the yaw inertia of the turntable that turns with the head (kg m^2).
 
     Defaults fitted by scripts/calibrate_sim.py to the swing factors of the paper's Table II
-    (ideal joints with the Fig. 17 amplitudes, 1 and 3 Hz, phase lag 0 .. 0.5 pi; bounds
-    inertia 0 .. 0.05 kg m^2, damping 0 .. 0.1 N m s/rad): MAE 0.034, max error 0.079
-    (free pivot: 0.70-0.83, MAE 0.37). 0.009 kg m^2 is a 1 kg disc of 0.27 m diameter.
-    The model's swing factor rises with phase lag (0.35 -> 0.39), the paper's does not.
-    The 12 cells do not determine the damping (MAE 0.0335-0.0340 for 0 .. 0.0215 N m s/rad
-    with the inertia refitted, 0.036 at 0.04), so the fit now holds it at this value; the
-    inertia is determined (0.0090-0.0093 kg m^2 over that range).
+    (MAE 0.034); the damping is not determined by the 12 cells and held, the inertia is
+    (docs/calibration.md).
     """
 
     damping: float = 0.0215
