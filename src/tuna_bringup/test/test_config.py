@@ -37,11 +37,11 @@ def test_refusals(over, needle):
 
 
 def test_timing_flag_sets_the_timing_of_either_backend():
-    from tuna_bringup import cli, launcher
+    from tuna_bringup import cli, graph
     a = cli.build_parser().parse_args(['run', '--backend', 'hbridge', '--timing', 'lockstep'])
     cfg = config.load_config(None, cli._run_overrides(a))
     assert cfg['board_timing'] == cfg['sim']['timing'] == 'lockstep'
-    nodes = {n.name: n.params for n in launcher.graph_nodes(cfg, '/tmp/x.mcap')}
+    nodes = {n.name: n.params for n in graph.graph_nodes(cfg, '/tmp/x.mcap')}
     # A lockstep board: the graph on its /clock, the controllers pair exact, the bridge
     # starts on hbridge/start once matched and stops answering at the run's end.
     assert nodes['hbridge']['timing'] == 'lockstep' and nodes['cpg']['use_sim_time']
@@ -49,21 +49,21 @@ def test_timing_flag_sets_the_timing_of_either_backend():
         'odometry']
     assert nodes['hbridge']['autostart'] is False and nodes['hbridge']['duration'] == 10.0
     assert nodes['hbridge']['start_subscribers_clock'] == 6
-    assert launcher.expected_graph(cfg)['/clock'][0] == {'hbridge'}
+    assert graph.expected_graph(cfg)['/clock'][0] == {'hbridge'}
     # The board's default is real time, whatever the simulator's.
     cfg = config.load_config(None, {'backend': 'hbridge'})
-    nodes = {n.name: n.params for n in launcher.graph_nodes(cfg, '/tmp/x.mcap')}
+    nodes = {n.name: n.params for n in graph.graph_nodes(cfg, '/tmp/x.mcap')}
     assert nodes['hbridge']['timing'] == 'realtime' and not nodes['cpg']['use_sim_time']
-    assert 'autostart' not in nodes['hbridge'] and '/clock' not in launcher.expected_graph(cfg)
+    assert 'autostart' not in nodes['hbridge'] and '/clock' not in graph.expected_graph(cfg)
     assert nodes['joint1_controller']['pairing'] == 'latest'
     with pytest.raises(ValueError, match='board_timing must be one of'):
         config.load_config(None, {'board_timing': 'fast'})
 
 
 def test_duration_zero_runs_until_stopped():
-    from tuna_bringup import launcher
+    from tuna_bringup import graph
     cfg = config.load_config(None, {'duration': 0.0})
-    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
+    sim = next(n for n in graph.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     assert sim.params['duration'] == 0.0   # the simulator's "no end"
 
 
@@ -75,15 +75,15 @@ SCHEDULE = [{'at': 1.0, 'gait': {'frequency': 2.0, 'phase_lag_pi': 0.25}},
 def test_a_schedule_reaches_the_cpg_in_its_units():
     import json
     import math
-    from tuna_bringup import launcher
+    from tuna_bringup import graph
     cfg = config.load_config(None, {'schedule': SCHEDULE})
-    cpg = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'cpg')
+    cpg = next(n for n in graph.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'cpg')
     got = json.loads(cpg.params['schedule'])
     assert got[0] == {'at': 1.0, 'gait': {'frequency': 2.0, 'phase_lag': 0.25 * math.pi}}
     assert got[1] == {'at': 2.0, 'heading': 0.5} and got[2] == {'at': 2.5, 'heading': 'off'}
     assert got[3]['gait'] == {'amplitudes': [0.2, 0.2, 0.1]}
     # No schedule: the parameter is empty.
-    cpg = next(n for n in launcher.graph_nodes(config.load_config(), '/tmp/x.mcap')
+    cpg = next(n for n in graph.graph_nodes(config.load_config(), '/tmp/x.mcap')
                if n.name == 'cpg')
     assert cpg.params['schedule'] == ''
 
@@ -125,9 +125,9 @@ def test_parse_list():
 def test_the_simulator_waits_for_the_subscribers_of_the_graph_it_is_started_in():
     # The start check counts matched readers against these, not only against the
     # simulator's own graph view, which can lag a peer's (a sample lost to the recorder).
-    from tuna_bringup import launcher
+    from tuna_bringup import graph
     cfg = config.load_config()
-    sim = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
+    sim = next(n for n in graph.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'sim')
     got = {k: v for k, v in sim.params.items() if k.startswith('start_subscribers_')}
     # /clock: cpg, three controllers, recorder, launcher; joint states: controllers, recorder,
     # state publisher; imu: recorder, cpg (its gyro heading counts from the start, whatever
@@ -153,10 +153,10 @@ def _tables():
 
 
 def _param_setters():
-    from tuna_bringup import launcher
+    from tuna_bringup import graph
     cfg = config.load_config()
     pi = 3.141592653589793
-    return launcher, cfg, {
+    return graph, cfg, {
         'n_joints': lambda v: {'gait': {'amplitudes': [0.1] * v, 'offsets': [0.0] * v}},
         'joint_index': lambda v: {'gait': {'amplitudes': [0.1] * v, 'offsets': [0.0] * v}},
         'bus_voltage': lambda v: {'sim': {'bus_voltage': v}},
@@ -192,9 +192,9 @@ def _outside(spec):
 
 
 def test_every_parameter_the_launcher_sets_is_in_the_nodes_table_or_derived():
-    launcher, cfg, setters = _param_setters()
+    graph, cfg, setters = _param_setters()
     tables = _tables()
-    for node in launcher.graph_nodes(cfg, '/tmp/x.mcap'):
+    for node in graph.graph_nodes(cfg, '/tmp/x.mcap'):
         specs = tables.get(node.executable)
         if specs is None:
             assert node.executable in ('recorder', 'view', 'hbridge_bridge'), node.executable
@@ -207,10 +207,10 @@ def test_every_parameter_the_launcher_sets_is_in_the_nodes_table_or_derived():
 
 
 def test_a_value_outside_any_nodes_range_is_refused_by_the_configuration():
-    launcher, cfg, setters = _param_setters()
+    graph, cfg, setters = _param_setters()
     tables = _tables()
     tried = {}
-    for node in launcher.graph_nodes(cfg, '/tmp/x.mcap'):
+    for node in graph.graph_nodes(cfg, '/tmp/x.mcap'):
         specs = tables.get(node.executable, {})
         for key in node.params:
             spec = specs.get(key)
@@ -226,7 +226,7 @@ def test_a_value_outside_any_nodes_range_is_refused_by_the_configuration():
                     assert any(r.startswith('duration') for r in reasons), reasons
                     continue
                 # The setter reaches the parameter, and the node's range refuses it.
-                got = [n.params[key] for n in launcher.graph_nodes(bad, '/tmp/x.mcap')
+                got = [n.params[key] for n in graph.graph_nodes(bad, '/tmp/x.mcap')
                        if n.executable == node.executable]
                 assert pytest.approx(value, rel=1e-12) in got, (node.name, key, got, value)
                 assert any(f"the {node.executable} node's {key} " in r for r in reasons), (
@@ -383,8 +383,8 @@ def test_recording_split_limits_are_the_recorders():
         'recording.max_bag_duration must be a finite number of seconds (got \'long\')',
         'recording.max_bag_size must be an integer number of bytes (got 1500000.0)',
         'unknown key recording.rotate'], reasons
-    from tuna_bringup import launcher
+    from tuna_bringup import graph
     cfg = config.load_config(None, {'recording': {'max_bag_size': 1024,
                                                   'max_bag_duration': 2.5}})
-    rec = next(n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'recorder')
+    rec = next(n for n in graph.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'recorder')
     assert (rec.params['max_bag_size'], rec.params['max_bag_duration']) == (1024, 2.5)

@@ -1,11 +1,11 @@
 """The view in the run configuration and the launcher's graph."""
 
 import pytest
-from tuna_bringup import config, launcher, view_core
+from tuna_bringup import config, graph, view_core
 
 
 def _view(cfg):
-    return [n for n in launcher.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'view']
+    return [n for n in graph.graph_nodes(cfg, '/tmp/x.mcap') if n.name == 'view']
 
 
 def test_the_view_is_off_by_default_and_read_only_when_on():

@@ -223,9 +223,9 @@ _NAMESPACE = re.compile(r'/|(/[A-Za-z_][A-Za-z0-9_]*)+')
 
 def node_problems(cfg: Dict[str, Any]) -> List[str]:
     """What the nodes of the graph would refuse of the parameters the launcher would give
-    them (tuna_bringup.launcher.graph_nodes), each reason once, named by the configuration
+    them (tuna_bringup.graph.graph_nodes), each reason once, named by the configuration
     key it comes from."""
-    from .launcher import CONFIG_SOURCE, graph_nodes  # the launcher imports this module
+    from .graph import CONFIG_SOURCE, graph_nodes  # the graph imports this module
     out: List[str] = []
     for node in graph_nodes(cfg, 'run.mcap'):
         params = dict(node.params)
