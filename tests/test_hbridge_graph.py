@@ -31,7 +31,7 @@ import subprocess
 import threading
 import time
 
-from conftest import by_topic, next_domain, same_messages, TUNA, tuna
+from conftest import by_topic, next_domain, ROOT, same_messages, TUNA, tuna
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -85,12 +85,21 @@ def swim(js, od, t0, window=2.0):
     return np.array(amps), speed
 
 
+# The emulator with the board it ran before the firmware core took over: the Python board,
+# kept as the test oracle src/tuna_sim/test/board_oracle.py.
+ORACLE_EMULATOR = [
+    os.path.join(ROOT, 'scripts', 'with-env'), 'python', '-c',
+    'import sys; sys.path.insert(0, sys.argv.pop(1)); import board_oracle; '
+    'import tuna_sim.emulator as e; e.Board = board_oracle.PythonBoardOracle; '
+    'sys.exit(e.main(sys.argv[1:]))', os.path.join(ROOT, 'src', 'tuna_sim', 'test')]
+
+
 class Emulator:
-    def __init__(self, folder, *args):
+    def __init__(self, folder, *args, command=(TUNA, 'emulator')):
         self.link = os.path.join(folder, 'tty-fish')
         self.ctl = self.link + '.ctl'
         self.log = os.path.join(folder, 'telemetry.csv')
-        self.proc = subprocess.Popen([TUNA, 'emulator', '--link', self.link, '--telemetry-log',
+        self.proc = subprocess.Popen([*command, '--link', self.link, '--telemetry-log',
                                       self.log, *map(str, args)],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
         end = time.monotonic() + 60
@@ -121,10 +130,11 @@ def run_hbridge(runs_dir, name, emu, *extra, during=None, duration=DURATION,
 
 
 def run_lockstep_board(runs_dir, folder, name, *emulator_args, during=None,
-                       duration=DURATION, mode='open_loop'):
+                       duration=DURATION, mode='open_loop', command=(TUNA, 'emulator')):
     """One lockstep run against a fresh emulator (board time starts at 0 at its boot)."""
     os.makedirs(folder, exist_ok=True)
-    emu = Emulator(folder, '--timing', 'lockstep', '--seed', 0, *emulator_args)
+    emu = Emulator(folder, '--timing', 'lockstep', '--seed', 0, *emulator_args,
+                   command=command)
     try:
         _, run_dir = run_hbridge(runs_dir, name, emu, '--timing', 'lockstep',
                                  during=(lambda: during(emu)) if during else None,
@@ -171,6 +181,25 @@ def test_lockstep_hbridge_runs_record_the_same_bytes(lockstep_runs):
           f'only field for field, padding aside: {padding or "none"}); the board resent '
           f'{st0["resends"]} / {st1["resends"]} telemetry frames (waiting for the start and '
           f'after the end), the bridge answered {diag["answer_resends"]} repeats')
+
+
+def test_the_firmware_core_records_what_the_python_board_recorded(
+        runs_dir, tmp_path, lockstep_runs):
+    """The emulator's board is the firmware core (docs/firmware.md); the same lockstep run
+    against the Python board it replaced (the test oracle) records the same bytes on every
+    topic but /diagnostics and /rosout: moving the board logic into the core moved nothing."""
+    core_dir, st_core = lockstep_runs[0]
+    oracle_dir, st = run_lockstep_board(runs_dir, str(tmp_path / 'oracle'), 'cmp-oracle',
+                                        command=ORACLE_EMULATOR)
+    core, oracle = by_topic(core_dir), by_topic(oracle_dir)
+    assert set(core) == set(oracle)
+    padding = {}
+    for topic in set(core) - EXCLUDED:
+        assert same_messages(core[topic], oracle[topic], topic, padding), f'{topic} differs'
+    assert st['steps'] == st_core['steps'] == 600
+    assert (st['board'], st_core['board']) == ('python oracle', 'firmware')
+    print(f'\nfirmware core vs Python board (oracle), lockstep: every topic but '
+          f'{sorted(EXCLUDED)} the same (field for field only: {padding or "none"})')
 
 
 def test_lockstep_hbridge_swims_like_the_lockstep_simulator(sim_run, lockstep_runs):

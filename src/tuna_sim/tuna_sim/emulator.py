@@ -455,7 +455,7 @@ class Emulator:
             'trips': [[tr.last_command_t, tr.trip_t] for tr in b.counters.trips],
             'commands': b.counters.commands, 'telemetry_sent': b.counters.telemetry_sent,
             'voltage_limited': b.counters.voltage_limited, 'configs': b.counters.configs,
-            'protocol': p.VERSION, 'session': b.session, 'hellos': b.hellos,
+            'protocol': p.VERSION, 'board': b.core, 'session': b.session, 'hellos': b.hellos,
             'rx': b.parser.stats.as_dict(), 'applied_voltages': [float(v) for v in b.applied],
             'corrupt_rate': self.faults.corrupt_rate, 'drop_rate': self.faults.drop_rate,
             'bytes_corrupted': self.faults.corrupted, 'chunks_dropped': self.faults.dropped,
