@@ -150,3 +150,32 @@ def test_fast_mode_exact_without_noise(amp, offset, delta, f, periods):
     assert res[0].amplitude == pytest.approx(amp, rel=1e-9)
     assert res[0].offset == pytest.approx(offset, abs=1e-9)
     assert abs(_wrap(res[0].phase - delta)) < 1e-9
+
+
+def test_fast_mode_half_the_samples_missing_at_random():
+    """The lossy link's case (issue 13 item 6): the gait's joint 1 at 3 Hz on the 100 Hz
+    telemetry grid, half of the samples lost at random (a link with 1 % corrupted bytes loses
+    36 %), 2 mrad of Hall noise. The fit is at the samples' own stamps and CPG phases, so the
+    per-period estimates stay at the noise floor of the samples left. Measured over 20 seeds
+    (1738 estimates): amplitude error at most 1.14 %, RMS 0.28 % (no loss: 0.73 %, 0.19 %),
+    phase at most 0.0119 rad, RMS 0.0028 rad (0.0075, 0.0019)."""
+    amp, f, delta, offset = 0.26, 3.0, 0.4, 0.02
+    amp_err, phase_err = [], []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        est = FastSwingEstimator()
+        for k in range(3000):
+            if rng.random() < 0.5:
+                continue
+            t = k * 0.01
+            y = offset + amp * math.sin(2 * math.pi * f * t + delta) + rng.normal(0.0, NOISE)
+            r = est.add_sample(t, y, _wrap(2 * math.pi * f * t))
+            if r is not None:
+                assert r.valid
+                amp_err.append(r.amplitude / amp - 1.0)
+                phase_err.append(_wrap(r.phase - delta))
+    assert len(amp_err) > 1700   # a period without samples enough would restart the window
+    assert max(np.abs(amp_err)) < 0.015
+    assert math.sqrt(np.mean(np.square(amp_err))) < 0.0035
+    assert max(np.abs(phase_err)) < 0.015
+    assert math.sqrt(np.mean(np.square(phase_err))) < 0.0035
