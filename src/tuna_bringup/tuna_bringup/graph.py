@@ -13,6 +13,7 @@ from tuna_common import names
 
 from . import config as config_mod
 
+COMPOSED = 'graph'   # the process name (and log) of the nodes composed into one (compose: true)
 # Each node executable's class, for the composed process (tuna_common.compose).
 NODE_CLASSES = {
     'sim': 'tuna_sim.sim_node:SimNode',
@@ -180,3 +181,15 @@ def write_params_file(path: str, namespace: str, nodes: List[NodeSpec]) -> None:
         doc[f'{namespace}/{spec.name}'] = {'ros__parameters': spec.params}
     with open(path, 'w', encoding='utf-8') as f:
         yaml.safe_dump(doc, f, sort_keys=False)
+
+
+def process_groups(cfg: Dict, nodes: List[NodeSpec]) -> List[Tuple[str, List[NodeSpec]]]:
+    """The processes that run the nodes: one each, or with ``compose: true`` one for every
+    node but the recorder (its crash guarantees stay its own) and the view (the graph must not
+    wait for it), named :data:`COMPOSED`."""
+    groups = [(spec.name, [spec]) for spec in nodes]
+    if not cfg.get('compose'):
+        return groups
+    apart = ('recorder', 'view')
+    return [(COMPOSED, [s for s in nodes if s.name not in apart])] + [
+        g for g in groups if g[0] in apart]

@@ -11,30 +11,31 @@ the launcher's ``launcher/stop`` service): coils off first (every joint controll
 ``coils_enabled`` parameter cleared, and the launcher waits until each joint has commanded
 0 V with its coil disabled), then the nodes are stopped (SIGINT; the recorder last, so the
 file is closed), then the summary is written.
+
+The graph as data is :mod:`graph`'s; starting, watching and stopping the processes is
+:mod:`supervisor`'s; this module is the run and the launcher node.
 """
 
 import math
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional
 
 import yaml
 
 from . import config as config_mod
 from .bagfile import bag_files
-from .graph import (board_lockstep, expected_graph, graph_nodes, NODE_CLASSES, NodeSpec,
+from .graph import (board_lockstep, COMPOSED, expected_graph, graph_nodes, process_groups,
                     simulated_time, write_params_file)
+from .supervisor import executable_path, Processes, RunFailed  # noqa: F401 (the launcher's API)
 
 WAIT_GRAPH_S = 60.0     # wall time allowed for the graph to come up
 RECORDER_WRITE_FAILED = 3   # the recorder's exit code when its file cannot be written
 #                             (recorder_node.EXIT_WRITE_FAILED; that module needs rclpy)
-STOP_GRACE_S = 10.0     # wall time a node gets to exit after SIGINT
-COMPOSED = 'graph'   # the process name (and log) of the nodes composed into one (compose: true)
 LIFECYCLE_S = 20.0      # wall time allowed for one lifecycle transition of the bridge
 COILS_OFF_S = 2.0       # wall time allowed for the coils-off answers and commands
 
@@ -43,20 +44,8 @@ class Interrupted(Exception):
     """Ctrl-C or SIGTERM during the run (Run.check_interrupt)."""
 
 
-class RunFailed(Exception):
-    pass
-
-
 class StoppedBeforeStart(Exception):
     """tuna stop while the graph was still coming up: it is stopped without being started."""
-
-
-def executable_path(package: str, executable: str) -> str:
-    from ament_index_python.packages import get_package_prefix
-    path = os.path.join(get_package_prefix(package), 'lib', package, executable)
-    if not os.access(path, os.X_OK):
-        raise RunFailed(f'executable {executable} of {package} not found at {path}')
-    return path
 
 
 class Run:
@@ -70,9 +59,7 @@ class Run:
         self.name = os.path.basename(run_dir)
         self.mcap = os.path.join(run_dir, f'{self.name}.mcap')
         self.logs = os.path.join(run_dir, 'logs')
-        self.procs: Dict[str, subprocess.Popen] = {}
-        self.log_files = {}
-        self.composed: List[str] = []   # the nodes of the composed process (compose: true)
+        self.procs = Processes(self.logs)
         self.sim_time = 0.0
         self.speed = 0.0
         self.msg_rate = 0
@@ -94,83 +81,29 @@ class Run:
         nodes = graph_nodes(self.cfg, self.mcap)
         params = os.path.join(self.run_dir, 'params.yaml')
         write_params_file(params, self.ns, nodes)
-        groups: List[Tuple[str, List[NodeSpec]]] = [(spec.name, [spec]) for spec in nodes]
-        if self.cfg.get('compose'):
-            # One process for every node but the recorder (its crash guarantees stay its own)
-            # and the view (the graph must not wait for it).
-            apart = [g for g in groups if g[0] in ('recorder', 'view')]
-            groups = [(COMPOSED, [s for s in nodes if s.name not in ('recorder', 'view')])] \
-                + apart
-        for name, specs in groups:
-            log_path = os.path.join(self.logs, f'{name}.log')
-            log = open(log_path, 'w', encoding='utf-8')
-            self.log_files[name] = log_path
-            ros = ['--ros-args', '-r', f'__ns:={self.ns}', '--params-file', params]
-            if name == COMPOSED:
-                self.composed = [s.name for s in specs]
-                cmd = [sys.executable, '-m', 'tuna_common.compose',
-                       *(f'{s.name}={NODE_CLASSES[s.executable]}' for s in specs), *ros]
-            else:   # (the node's name before the parameter file: tests find it so)
-                cmd = [executable_path(specs[0].package, specs[0].executable), ros[0],
-                       '-r', f'__node:={name}', *ros[1:]]
-            # Own process group: a Ctrl-C in the terminal reaches the launcher only, which
-            # then stops the nodes in order.
-            self.procs[name] = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-            log.close()
+        self.procs.start(process_groups(self.cfg, nodes), self.ns, params, env)
 
     def check_processes(self) -> None:
         if self.stop_requested and not self.started and not self.ended:
             raise StoppedBeforeStart()
         self.check_interrupt()
-        for name, p in self.procs.items():
-            code = p.poll()
-            if code is None:
-                continue
-            if name == 'recorder' and code == RECORDER_WRITE_FAILED:
-                # Its log may be on the same full disk: its last status says why.
-                if self.node is not None:
-                    self.rclpy.spin_once(self.node, timeout_sec=0.2)
-                why = self.recorder_error or 'no reason received'
-                raise RunFailed(f'the recorder could not write the recording: {why} '
-                                f'({disk_free(self.run_dir)})')
-            what = (f'the composed process of {", ".join(self.composed)}' if name == COMPOSED
-                    else f'node {name}')
-            raise RunFailed(f'{what} exited with code {code} during the run; '
-                            f'log: {self.log_files[name]}\n{self._tail(name)}')
-
-    def _tail(self, name: str, lines: int = 15) -> str:
-        try:
-            with open(self.log_files[name], encoding='utf-8', errors='replace') as f:
-                text = f.read().splitlines()[-lines:]
-        except OSError:
-            return ''
-        return '\n'.join('    | ' + t for t in text)
+        gone = self.procs.exited()
+        if gone is None:
+            return
+        name, code = gone
+        if name == 'recorder' and code == RECORDER_WRITE_FAILED:
+            # Its log may be on the same full disk: its last status says why.
+            if self.node is not None:
+                self.rclpy.spin_once(self.node, timeout_sec=0.2)
+            why = self.recorder_error or 'no reason received'
+            raise RunFailed(f'the recorder could not write the recording: {why} '
+                            f'({disk_free(self.run_dir)})')
+        raise RunFailed(f'{self.procs.what(name)} exited with code {code} during the run; '
+                        f'log: {self.procs.log_files[name]}\n{self.procs.tail(name)}')
 
     def stop_processes(self) -> Dict[str, Optional[int]]:
         """SIGINT every node but the recorder, then the recorder; SIGKILL what hangs."""
-        codes: Dict[str, Optional[int]] = {}
-        order = [n for n in self.procs if n != 'recorder'] + (
-            ['recorder'] if 'recorder' in self.procs else [])
-        groups = [[n for n in order if n != 'recorder'], ['recorder']]
-        for group in groups:
-            for name in group:
-                p = self.procs.get(name)
-                if p is not None and p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-            deadline = time.monotonic() + STOP_GRACE_S
-            for name in group:
-                p = self.procs.get(name)
-                if p is None:
-                    continue
-                try:
-                    codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    codes[name] = p.wait()
-                    print(f'warning: node {name} did not stop within {STOP_GRACE_S} s and was '
-                          'killed', file=sys.stderr)
-        return codes
+        return self.procs.stop(last=('recorder',))
 
     # ------------------------------------------------------------------ the run
     def execute(self) -> None:
@@ -359,10 +292,7 @@ class Run:
 
     def node_alive(self, name: str) -> bool:
         """The node's process (or the composed one holding it) is running."""
-        p = self.procs.get(name)
-        if p is None and name in self.composed:
-            p = self.procs.get(COMPOSED)
-        return p is not None and p.poll() is None
+        return self.procs.alive(name)
 
     def close(self) -> None:
         """The launcher node leaves the graph (``tuna stop`` waits for that)."""
@@ -425,25 +355,15 @@ class Run:
         prio, cpus = int(rt.get('priority', 0)), list(rt.get('cpus') or [])
         if not prio and not cpus:
             return
-        hot = [n for n in self.procs if n in ('hbridge', 'sim', COMPOSED)
+        hot = [n for n in self.procs.procs if n in ('hbridge', 'sim', COMPOSED)
                or n.endswith('_controller')]
-        done = []
-        for name in hot:
-            try:
-                tids = [int(t) for t in os.listdir(f'/proc/{self.procs[name].pid}/task')]
-                for tid in tids:
-                    if prio:
-                        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
-                    if cpus:
-                        os.sched_setaffinity(tid, cpus)
-            except FileNotFoundError:
-                continue   # it has just ended: check_processes names it
-            except PermissionError as exc:
-                print(f'warning: real-time scheduling refused by the system ({exc.strerror}; '
-                      'SCHED_FIFO needs root or CAP_SYS_NICE): normal scheduling',
-                      file=sys.stderr)
-                return
-            done.append(f'{name} ({len(tids)} threads)')
+        try:
+            done = self.procs.set_scheduling(hot, prio, cpus)
+        except PermissionError as exc:
+            print(f'warning: real-time scheduling refused by the system ({exc.strerror}; '
+                  'SCHED_FIFO needs root or CAP_SYS_NICE): normal scheduling',
+                  file=sys.stderr)
+            return
         what = ', '.join(filter(None, [f'SCHED_FIFO {prio}' if prio else '',
                                        f'CPUs {cpus}' if cpus else '']))
         print(f'real-time scheduling: {what} for ' + ', '.join(done), file=sys.stderr)
@@ -591,7 +511,7 @@ def launch(cfg: Dict, status: bool = True) -> int:
     wall = time.monotonic() - wall0
     if code == 0 and codes.get('recorder') not in (0, None):
         print(f'error: the recorder exited with code {codes["recorder"]}; log: '
-              f'{run.log_files.get("recorder")}', file=sys.stderr)
+              f'{run.procs.log_files.get("recorder")}', file=sys.stderr)
         code = 1
     # The recording: <name>.mcap, or its split files <name>_<i>.mcap (bagfile.bag_files).
     if os.path.exists(bag_files(run.mcap)[0]):

@@ -388,7 +388,7 @@ def _as_type(value: object, ros_type: Optional[int]) -> object:
 def start_process(host: str, port: int, sim_time: bool = True) -> subprocess.Popen:
     """The view as a process beside this one (``tuna replay --view``); it logs to this
     terminal. Its own session, so that a Ctrl-C reaches this process, which then stops it."""
-    from .launcher import executable_path
+    from .supervisor import executable_path
     return subprocess.Popen(
         [executable_path('tuna_bringup', 'view'), '--ros-args', '-p', f'host:={host}',
          '-p', f'port:={int(port)}', '-p', f'sim_time:={str(sim_time).lower()}'],
