@@ -273,9 +273,10 @@ def test_outputs_stay_inside_joint_limits(f, lag, amps, fracs, bias):
     assert np.abs(data['angle']).max() <= 0.6 + 1e-9
 
 
-def test_compiled_substeps_match_the_numpy_path():
-    """cpg_kernel's RK4 (numba) against the numpy right-hand side over frequency, lag,
-    amplitude and offset steps: the same references to 1e-12."""
+def test_compiled_substeps_match_the_plain_python_path():
+    """cpg_kernel's RK4 compiled (numba) against the same functions run as plain Python over
+    frequency, lag, amplitude and offset steps: the same references, bit for bit (measured:
+    0 difference; they run the same arithmetic in the same order)."""
     from tuna_cpg import cpg_kernel
     assert cpg_kernel.AVAILABLE, 'numba is pinned in requirements.txt: the kernel must load'
     runs = []
@@ -291,4 +292,5 @@ def test_compiled_substeps_match_the_numpy_path():
                 c.set_command(GaitCommand(1.0, 0.0, (0.1, 0.1, 0.05, 0.0), (0.0,) * 4))
             out.append([(s.angle, s.velocity, s.phase) for s in c.step(0.01)])
         runs.append(np.array(out))
-    assert np.max(np.abs(runs[0] - runs[1])) < 1e-12
+    assert c._substeps is cpg_kernel.rk4_substeps
+    assert np.array_equal(runs[0], runs[1])

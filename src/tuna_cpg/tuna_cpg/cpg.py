@@ -174,13 +174,17 @@ class CpgConfig:
       filters and the phase locking (3-6 substeps per 10 ms); the constant 2 pi f term is
       integrated exactly at any step. 5 ms against 1 ms: angles within 7e-9 rad, velocities
       within 1e-6 rad/s over frequency, lag and amplitude steps up to 8 Hz, at half the cost.
-    compiled: take the RK4 substeps in the numba kernel of :mod:`tuna_cpg.cpg_kernel` (the
-      same equations and, tested, the same numbers; the numpy path is used without numba).
-      Off by default here; the cpg node and the sweep both turn it on, through the one
-      configuration they share (tuna_cpg.node_params.gait). A note from before that
-      (with the kernel in the node, a wall-time board-emulator comparison in open loop swam
-      18-26 % slower than the simulator) is not explained; in lockstep the sweep and the
-      graph, both on the kernel, agree (tests/test_sweep_graph.py).
+    compiled: run the equations of :mod:`tuna_cpg.cpg_kernel` (their one implementation)
+      compiled by numba; False (or no numba): the same functions as plain Python, with the
+      same numbers bit for bit (tested) at about 28x the cost per step
+      (bench/bench_cpg_paths.py). Off by default here; the cpg node and the sweep both turn
+      it on, through the one configuration they share (tuna_cpg.node_params.gait). An
+      earlier note here (a wall-time board-emulator comparison in open loop swam 18-26 %
+      slower with the kernel in the node, four runs of five, against three runs within 4 %
+      with the numpy path) cannot come from the path's numbers, which were and are the
+      same; the bench measures what else differs (the cost per step, the start-up) and that
+      more command latency makes the open-loop swim faster, not slower. docs/status.md's
+      later wall-time figures (compiled node): speed x 0.93-1.12 of the simulator.
     """
 
     n_joints: int = 3
@@ -294,20 +298,17 @@ class Cpg:
         self._a = self._config.gain
         self._w = self._config.effective_coupling_weight
         self._r0 = self._config.coupling_amplitude_floor_rad
-        idx = np.arange(n)
-        # lag_ij multiplier (i - j) and nearest-neighbour adjacency.
-        self._lag_mult = (idx[:, None] - idx[None, :]).astype(float)
-        self._adj = (np.abs(idx[:, None] - idx[None, :]) == 1).astype(float)
         # Fastest linear rate: filters (a) or coupling (lambda_max * w * (r + r0)).
         self._lam_max = 4.0 if n > 1 else 0.0
         self._idle = GaitCommand(0.0, 0.0, (0.0,) * n, (0.0,) * n, 'cruise')
-        self._kernel = None
-        if self._config.compiled:
-            # Imported here: numba's import costs a node start-up it does not need.
-            from tuna_cpg import cpg_kernel
-            if cpg_kernel.AVAILABLE:
-                cpg_kernel.warm_up()
-                self._kernel = cpg_kernel.rk4_substeps
+        # One implementation of the equations (cpg_kernel): compiled, or the same function
+        # as plain Python. Imported here: tools that only check commands need no numba.
+        from tuna_cpg import cpg_kernel
+        self._coupling = cpg_kernel.coupling
+        self._substeps = cpg_kernel.substeps
+        if self._config.compiled and cpg_kernel.AVAILABLE:
+            cpg_kernel.warm_up()
+            self._substeps = cpg_kernel.rk4_substeps
         self.reset(t0)
 
     # ----------------------------------------------------------------- accessors
@@ -402,29 +403,6 @@ class Cpg:
         self._target_lag = c.phase_lag_rad
 
     # ----------------------------------------------------------------- dynamics
-    def _phase_rate(self, phi: np.ndarray, r: np.ndarray, f: float, lag: float) -> np.ndarray:
-        diff = phi[None, :] - phi[:, None] - self._lag_mult * lag
-        strength = self._w * (r + self._r0)
-        return 2.0 * math.pi * f + (self._adj * strength[None, :] * np.sin(diff)).sum(axis=1)
-
-    def _deriv(self, s: np.ndarray) -> np.ndarray:
-        n, a = self._n, self._a
-        k = 0.25 * a * a
-        phi, r, rd = s[0:n], s[n:2 * n], s[2 * n:3 * n]
-        x, xd = s[3 * n:4 * n], s[4 * n:5 * n]
-        f, fd, lag, lagd = s[5 * n], s[5 * n + 1], s[5 * n + 2], s[5 * n + 3]
-        out = np.empty_like(s)
-        out[0:n] = self._phase_rate(phi, r, f, lag)
-        out[n:2 * n] = rd
-        out[2 * n:3 * n] = k * (self._target_r - r) - a * rd
-        out[3 * n:4 * n] = xd
-        out[4 * n:5 * n] = k * (self._target_x - x) - a * xd
-        out[5 * n] = fd
-        out[5 * n + 1] = k * (self._target_f - f) - a * fd
-        out[5 * n + 2] = lagd
-        out[5 * n + 3] = k * (self._target_lag - lag) - a * lagd
-        return out
-
     def _n_substeps(self, dt: float) -> int:
         n = self._n
         r_max = max(max(map(abs, self._s[n:2 * n].tolist())), self._target_r_max)
@@ -438,25 +416,10 @@ class Cpg:
         if not fast_ok and not (_finite_number(dt) and dt > 0.0):
             raise ValueError('dt must be finite and > 0, got %r' % (dt,))
         n_sub = self._n_substeps(dt)
-        h = dt / n_sub
-        s = self._s
-        n = self._n
-        if self._kernel is not None:
-            # The kernel also wraps the phases (as below, bit for bit).
-            self._s = self._kernel(s, n_sub, h, n, self._a, self._w, self._r0,
-                                   self._target_r, self._target_x, float(self._target_f),
-                                   float(self._target_lag))
-            self._t += dt
-            return self.sample()
-        for _ in range(n_sub):
-            k1 = self._deriv(s)
-            k2 = self._deriv(s + 0.5 * h * k1)
-            k3 = self._deriv(s + 0.5 * h * k2)
-            k4 = self._deriv(s + h * k3)
-            s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        # Wrap each phase: sin() in the coupling is 2 pi periodic, so this changes nothing.
-        s[0:n] = (s[0:n] + math.pi) % (2.0 * math.pi) - math.pi
-        self._s = s
+        # RK4 substeps, the phases wrapped to [-pi, pi) (cpg_kernel.substeps).
+        self._s = self._substeps(self._s, n_sub, dt / n_sub, self._n, self._a, self._w,
+                                 self._r0, self._target_r, self._target_x,
+                                 float(self._target_f), float(self._target_lag))
         self._t += dt
         return self.sample()
 
@@ -472,14 +435,11 @@ class Cpg:
         f, lag = s[5 * n], s[5 * n + 2]
         w, r0 = self._w, self._r0
         cmd = self._cmd
+        coupling = self._coupling
         out = []
         for i in range(n):
             phi, r, rd, x, xd = s[i], s[n + i], s[2 * n + i], s[3 * n + i], s[4 * n + i]
-            coupling = 0.0
-            for j in (i - 1, i + 1):
-                if 0 <= j < n:
-                    coupling += w * (s[n + j] + r0) * math.sin(s[j] - phi - (i - j) * lag)
-            phid = 2.0 * math.pi * f + coupling
+            phid = 2.0 * math.pi * f + coupling(s, i, n, w, r0, lag)
             sin_p, cos_p = math.sin(phi), math.cos(phi)
             out.append(JointReferenceSample(x + r * sin_p, xd + rd * sin_p + r * cos_p * phid,
                                             f, r, x, phi, cmd.phase_lag_rad if i > 0 else 0.0,

@@ -1,14 +1,17 @@
-"""Compiled (numba) RK4 substeps of the CPG equations of :mod:`tuna_cpg.cpg`.
+"""The CPG's equations, once: plain Python that numba compiles (:mod:`tuna_cpg.cpg`).
 
-The same right-hand side as :meth:`tuna_cpg.cpg.Cpg._deriv`, written with scalar loops so that
-numba compiles it; state s = (phi_1..n, r, r', x, x', f, f', lag, lag') (rad, rad/s, Hz):
+State s = (phi_1..n, r, r', x, x', f, f', lag, lag') (rad, rad/s, Hz):
 
-  phi_i' = 2 pi f + sum_{|i-j|=1} w (r_j + r0) sin(phi_j - phi_i - (i - j) lag)
+  phi_i' = 2 pi f + c_i,   c_i = sum_{|i-j|=1} w (r_j + r0) sin(phi_j - phi_i - (i - j) lag)
   r_i''  = (a^2 / 4) (R_i - r_i) - a r_i'        (likewise x_i, f, lag with their targets)
 
-The numpy path stays the reference (and the fallback without numba): a test checks that both
-agree to 1e-12. A per-step numpy call costs microseconds on a 19-element state, which made the
-CPG most of the cost of an electromagnetic-joint sweep cell; compiled, it is negligible.
+:func:`coupling` (c_i) and :func:`deriv` are plain Python functions registered with numba
+(``register_jitable``: compiled code calls them inlined); :func:`substeps` is the RK4 loop in
+plain Python and :data:`rk4_substeps` the same function compiled (``cache=True``; without
+numba, the plain function).
+Both run the same arithmetic in the same order, so they give the same numbers bit for bit
+(tested), and :meth:`tuna_cpg.cpg.Cpg.sample` calls the same :func:`coupling` for the phase
+rate in theta'. Cost of each (bench/bench_cpg_paths.py): the node and the sweep compile.
 """
 
 import math
@@ -17,27 +20,41 @@ import numpy as np
 
 try:
     from numba import njit
+    from numba.extending import register_jitable
     AVAILABLE = True
 except ImportError:  # pragma: no cover - numba is in the pinned requirements
     AVAILABLE = False
 
+    def register_jitable(fn):
+        """Stand-in decorator: the function stays plain Python."""
+        return fn
+
     def njit(*args, **kwargs):
+        """Stand-in decorator: the function stays plain Python."""
         def wrap(fn):
             return fn
         return wrap
 
 
-@njit(cache=True, error_model='numpy')
-def _deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
+@register_jitable
+def coupling(s, i, n, w, r0, lag):
+    """c_i = sum_{j = i +- 1, 0 <= j < n} w (r_j + r0) sin(phi_j - phi_i - (i - j) lag)
+    (rad/s) from the state s (any indexable: an array, or a list of floats)."""
+    acc = 0.0
+    for j in (i - 1, i + 1):
+        if 0 <= j < n:
+            acc += w * (s[n + j] + r0) * math.sin(s[j] - s[i] - (i - j) * lag)
+    return acc
+
+
+@register_jitable
+def deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
+    """out = ds/dt with the targets R = tr, X = tx, F = tf, Phi = tlag (module docstring)."""
     k = 0.25 * a * a
     f = s[5 * n]
     lag = s[5 * n + 2]
     for i in range(n):
-        acc = 0.0
-        for j in (i - 1, i + 1):
-            if 0 <= j < n:
-                acc += w * (s[n + j] + r0) * math.sin(s[j] - s[i] - (i - j) * lag)
-        out[i] = 2.0 * math.pi * f + acc
+        out[i] = 2.0 * math.pi * f + coupling(s, i, n, w, r0, lag)
         out[n + i] = s[2 * n + i]
         out[2 * n + i] = k * (tr[i] - s[n + i]) - a * s[2 * n + i]
         out[3 * n + i] = s[4 * n + i]
@@ -48,10 +65,9 @@ def _deriv(s, n, a, w, r0, tr, tx, tf, tlag, out):
     out[5 * n + 3] = k * (tlag - lag) - a * s[5 * n + 3]
 
 
-@njit(cache=True, error_model='numpy')
-def rk4_substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
-    """``n_sub`` classic RK4 steps of size h (s) from state s; returns the new state with
-    the phases wrapped to [-pi, pi)."""
+def substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
+    """``n_sub`` classic RK4 steps of size h (s) from state s (float64 array, not changed);
+    returns the new state with the phases wrapped to [-pi, pi)."""
     m = s.size
     k1 = np.empty(m)
     k2 = np.empty(m)
@@ -60,23 +76,26 @@ def rk4_substeps(s, n_sub, h, n, a, w, r0, tr, tx, tf, tlag):
     tmp = np.empty(m)
     x = s.copy()
     for _ in range(n_sub):
-        _deriv(x, n, a, w, r0, tr, tx, tf, tlag, k1)
+        deriv(x, n, a, w, r0, tr, tx, tf, tlag, k1)
         for q in range(m):
             tmp[q] = x[q] + 0.5 * h * k1[q]
-        _deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k2)
+        deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k2)
         for q in range(m):
             tmp[q] = x[q] + 0.5 * h * k2[q]
-        _deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k3)
+        deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k3)
         for q in range(m):
             tmp[q] = x[q] + h * k3[q]
-        _deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k4)
+        deriv(tmp, n, a, w, r0, tr, tx, tf, tlag, k4)
         for q in range(m):
             x[q] = x[q] + (h / 6.0) * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
-    # Phases wrapped to [-pi, pi) as Cpg.step does on its numpy path (same float modulo).
+    # sin() in the coupling is 2 pi periodic, so the wrap changes nothing downstream.
     for i in range(n):
         x[i] = (x[i] + math.pi) % (2.0 * math.pi) - math.pi
     return x
 
+
+# The compiled loop, also called from other compiled code (tuna_sim's batched sweep loop).
+rk4_substeps = njit(cache=True, error_model='numpy')(substeps)
 
 _warm = False
 
