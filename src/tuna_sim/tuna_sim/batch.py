@@ -8,15 +8,17 @@ so each cell's run, and its CSV row, is the same bit for bit as :func:`sweep.sim
 
 * ideal joints: the whole run of every cell in one call (the prescription of each cell
   tabulated at every RK4 stage time t0 + j h / 2 beforehand, as the single-cell loop does);
-* EM joints: per control period k (t_k = k / control_rate s), each cell's control stack
+* EM joints in the sweep's closed loop: the whole run compiled, controllers, corrector and CPG
+  included (:mod:`tuna_sim.compiled_loop`, tested bit for bit against the Python cores);
+* other EM loops: per control period k (t_k = k / control_rate s), each cell's control stack
   (:class:`tuna_sim.stack.ControlStack`: the CPG pipeline, the gait corrector, the joint
   controllers: the graph's own Python cores, unchanged) answers its Hall readings with coil
   voltages; then one kernel call integrates all cells over [t_k, t_k+1] (the command latency
   as in :meth:`FishSimulator.step_command`) and observes them.
 
-``parallel`` spreads the cells of a call over numba's threads (prange); the controllers stay
-in this process's Python thread. Without numba (or with a simulator on its numpy path) the
-cells run one by one through :func:`sweep.simulate`.
+``parallel`` spreads the cells of a call over numba's threads (prange); the Python cores, where
+they run, stay in this process's Python thread. Without numba (or with a simulator on its
+numpy path) the cells run one by one through :func:`sweep.simulate`.
 """
 
 import math
@@ -31,10 +33,12 @@ from .sweep import SweepConfig, _em_stack, cell_figures, cell_simulator, simulat
 Cell = Tuple[float, float]
 
 
-def simulate_batch(cells: Sequence[Cell], cfg: SweepConfig, parallel: bool = False
-                   ) -> List[Dict[str, np.ndarray]]:
+def simulate_batch(cells: Sequence[Cell], cfg: SweepConfig, parallel: bool = False,
+                   compiled: bool = True) -> List[Dict[str, np.ndarray]]:
     """:func:`sweep.simulate` of every (frequency Hz, phase lag pi) cell, in their order, with
-    all cells in each kernel call (see the module docstring)."""
+    all cells in each kernel call (see the module docstring). ``compiled``: the sweep's EM
+    closed loop runs wholly compiled (:mod:`tuna_sim.compiled_loop`) where it covers cfg;
+    False keeps the Python cores per cell."""
     cells = [(float(f), float(lag)) for f, lag in cells]
     if not cells:
         return []
@@ -43,14 +47,21 @@ def simulate_batch(cells: Sequence[Cell], cfg: SweepConfig, parallel: bool = Fal
         return [simulate(f, lag, cfg) for f, lag in cells]
     if cfg.joints == 'ideal':
         return _ideal(cells, cfg, sims, parallel)
+    if compiled and cfg.controller_mode == 'closed_loop':
+        from . import compiled_loop
+        if compiled_loop.supported(cfg):
+            try:
+                return compiled_loop.simulate_batch(cells, cfg, parallel)
+            except ValueError:
+                pass   # a loop the compiled one does not cover: the Python cores below
     return _em(cells, cfg, sims, parallel)
 
 
-def run_cells_batch(cells: Sequence[Cell], cfg: SweepConfig, parallel: bool = False
-                    ) -> List[Dict[str, float]]:
+def run_cells_batch(cells: Sequence[Cell], cfg: SweepConfig, parallel: bool = False,
+                    compiled: bool = True) -> List[Dict[str, float]]:
     """The CSV figures (:func:`sweep.cell_figures`) of the cells, as :func:`sweep.run_cell`
     gives them one by one."""
-    runs = simulate_batch(cells, cfg, parallel)
+    runs = simulate_batch(cells, cfg, parallel, compiled)
     return [cell_figures(f, lag, run, cfg.env, cfg.tank_length)
             for (f, lag), run in zip(cells, runs)]
 

@@ -345,18 +345,24 @@ class FishSimulator:
                                               self._volts, self._k_dummy, self._energy)
         self._k += n1 + n2
 
-    def _command_segments(self, period: float, voltages: Optional[Sequence[float]],
-                          drive_mode: str, delay: float) -> tuple:
-        """The kernel's two segments of a control period (em mode, kernel path): (n1 steps,
-        n2 steps, E, JT and volts held from the previous command, E and JT of the new one);
-        holds the new command (its volts are then ``self._volts``). The caller integrates
-        and advances the step count by n1 + n2 (tuna_sim.batch does so for many cells)."""
+    def _segment_steps(self, period: float, delay: float) -> Tuple[int, int]:
+        """Steps (n1, n2) of dt in a control period of ``period`` s whose first ``delay`` s
+        hold the previous command."""
         h = self.dt
         n1 = int(round(delay / h))
         n2 = int(round(period / h)) - n1
         if (abs(n1 * h - delay) > 1e-9 * max(1.0, delay)
                 or abs((n1 + n2) * h - period) > 1e-9 * max(1.0, period)):
             raise ValueError('duration must be a non-negative multiple of dt')
+        return n1, n2
+
+    def _command_segments(self, period: float, voltages: Optional[Sequence[float]],
+                          drive_mode: str, delay: float) -> tuple:
+        """The kernel's two segments of a control period (em mode, kernel path): (n1 steps,
+        n2 steps, E, JT and volts held from the previous command, E and JT of the new one);
+        holds the new command (its volts are then ``self._volts``). The caller integrates
+        and advances the step count by n1 + n2 (tuna_sim.batch does so for many cells)."""
+        n1, n2 = self._segment_steps(period, delay)
         em1, jt1 = self._kernel_joint_tables()
         v1 = self._volts
         self._set_command(voltages, drive_mode)

@@ -1,0 +1,55 @@
+"""The sweep's EM closed loop compiled (tuna_sim.compiled_loop): CPG, gait corrector, joint
+controllers, Hall noise and physics of many cells in one numba loop give the Python cores'
+run of every cell bit for bit (the CSV bytes too), serial and over numba's threads."""
+
+import numpy as np
+import pytest
+
+from tuna_sim import batch, compiled_loop, fastmodel, sweep
+
+pytestmark = pytest.mark.skipif(not fastmodel.AVAILABLE, reason='needs numba')
+
+# 2.5 s: past the corrector's first Newton steps and Broyden updates at 3-5 Hz (settle one
+# period after the command, then one step per estimate round).
+CFG = sweep.SweepConfig(duration=2.5, joints='em', controller_mode='closed_loop')
+CELLS = [(5.0, 0.5), (1.0, 0.0), (3.0, 0.3)]
+
+
+@pytest.fixture(scope='module')
+def python_runs():
+    return [sweep.simulate(f, lag, CFG) for f, lag in CELLS]
+
+
+def _assert_same(single, runs):
+    assert len(single) == len(runs)
+    for a, b in zip(single, runs):
+        assert set(a) == set(b)
+        for key in a:
+            assert a[key].shape == b[key].shape, key
+            assert np.array_equal(a[key], b[key], equal_nan=True), key
+
+
+@pytest.mark.parametrize('parallel', [False, True])
+def test_compiled_closed_loop_is_the_python_cores_bit_for_bit(python_runs, parallel) -> None:
+    runs = compiled_loop.simulate_batch(CELLS, CFG, parallel=parallel)
+    _assert_same(python_runs, runs)
+    # The cells differ (a batch that gave every cell the first one's run would fail).
+    assert not np.array_equal(runs[0]['volts'], runs[1]['volts'])
+
+
+def test_batch_uses_the_compiled_loop_and_keeps_the_csv(python_runs, tmp_path) -> None:
+    rows = batch.run_cells_batch(CELLS, CFG)
+    ref = [sweep.cell_figures(f, lag, run, CFG.env, CFG.tank_length)
+           for (f, lag), run in zip(CELLS, python_runs)]
+    sweep.write_csv(rows, str(tmp_path / 'b.csv'))
+    sweep.write_csv(ref, str(tmp_path / 's.csv'))
+    assert (tmp_path / 'b.csv').read_bytes() == (tmp_path / 's.csv').read_bytes()
+
+
+def test_other_loops_are_refused() -> None:
+    for cfg in (sweep.SweepConfig(joints='em', controller_mode='open_loop'),
+                sweep.SweepConfig(joints='em', controller_mode='closed_loop', estimator='paper'),
+                sweep.SweepConfig(joints='ideal')):
+        assert not compiled_loop.supported(cfg)
+        with pytest.raises(ValueError):
+            compiled_loop.simulate_batch([(3.0, 0.3)], cfg)
