@@ -3,6 +3,7 @@ rules, the documentation against the code, clock map."""
 
 import math
 import os
+import random
 import re
 import struct
 
@@ -243,7 +244,7 @@ def test_the_protocol_document_states_what_the_code_does():
 
 
 def test_clock_map_ignores_delayed_frames_and_unwraps():
-    cm = p.ClockMap(window=50)
+    cm = p.ClockMap(window_s=0.5)
     host0 = 1000.0
     # Board at 100 Hz; the host receives with 1 ms latency, every 7th frame 20 ms late.
     out = []
@@ -254,3 +255,35 @@ def test_clock_map_ignores_delayed_frames_and_unwraps():
     d = [b - a for a, b in zip(out, out[1:])]
     assert all(abs(x - 0.01) < 1e-6 for x in d[1:]), d
     assert abs(out[-1] - (host0 + 39 * 0.01 + 0.001)) < 1e-6
+
+
+def _slip_recovery(loss: float, seed: int) -> float:
+    """Board at 100 Hz, received 1-6 ms late, ``loss`` of the frames lost at random; at board
+    time 2 s its clock loses 1.2 s against the host. Returns how long (board s) after the slip
+    the map's host times were last more than 10 ms off the true ones."""
+    rng = random.Random(seed)
+    cm = p.ClockMap(window_s=1.0)
+    host0, slip, last_bad = 500.0, 1.2, 0.0
+    for k in range(500):
+        tb = k * 0.01
+        true_host = host0 + tb + (slip if tb >= 2.0 else 0.0)
+        if rng.random() < loss:
+            continue
+        out = cm.update(k * 10_000, true_host + 0.001 + 0.005 * rng.random())
+        if tb >= 2.0 and abs(out - true_host) > 0.010:
+            last_bad = tb - 2.0
+    return last_bad
+
+
+def test_clock_map_follows_a_board_clock_that_lost_time_within_its_window():
+    """A board clock that loses time against the host (the emulator fell behind the wall clock
+    and gave the time up) is followed one window (1 s of board time) later, with or without
+    lost frames; a window of 500 samples held the old offset, and stamped every joint state
+    1.2 s in the past, for 500 frames: 7.8 s at the 64 % of the telemetry a link with 1 %
+    corrupted bytes lets through."""
+    clean = _slip_recovery(0.0, 1)
+    lossy = [_slip_recovery(0.36, seed) for seed in range(5)]
+    assert 0.98 <= clean <= 1.0, clean
+    assert all(0.95 <= x <= 1.0 for x in lossy), lossy
+    with pytest.raises(ValueError):
+        p.ClockMap(window_s=0.0)

@@ -26,10 +26,11 @@ telemetry it answers), and the board advances one telemetry period per answer.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 import math
 import struct
-from typing import Callable, Dict, List, Optional, Tuple, Union
+from typing import Callable, Deque, Dict, List, Optional, Tuple, Union
 
 START = b'\xa5\x5a'
 VERSION = 2
@@ -633,24 +634,38 @@ class Sequencer:
 class ClockMap:
     """Maps the board clock (uint32 us, wrapping) to host time (s).
 
-    The offset host - board is estimated as the smallest seen over a sliding window of
-    samples (the transport only ever delays a frame), so a delayed frame does not shift the
-    map; the window lets the map follow a slow drift of the board's crystal. Explicit times:
-    the caller passes the host receive time of each frame. When a less delayed frame lowers the
-    offset, host times are kept increasing (never before the previous one plus 1 us) so
-    consumers never see time go backwards.
+    The offset host - board is estimated as the smallest seen over the samples of the last
+    ``window_s`` seconds of board time (the transport only ever delays a frame), so a delayed
+    frame does not shift the map:
+
+        offset(t_b) = min { host_rx,k - t_b,k : t_b - window_s < t_b,k <= t_b }
+        host(t_b) = t_b + offset(t_b)
+
+    The window is one of board time, not of samples, so lost frames do not lengthen it: it
+    lets the map follow a slow drift of the board's crystal, and a board clock that loses time
+    against the host (an emulator that fell behind the wall clock and gave the lost time up)
+    within window_s. With a window of 500 samples the map held the old offset for 500 frames,
+    5 s at 100 Hz and 7.8 s when a link with 1 % corrupted bytes let 64 % of the telemetry
+    through, and every joint state meanwhile was stamped that lost time in the past (the
+    joint controllers took them for stale and switched the coils off: docs/control.md). The
+    running minimum is kept in a monotonic deque (O(1) amortised per sample). Explicit
+    times: the caller passes the host receive time of each frame. When a less delayed frame
+    lowers the offset, host times are kept increasing (never before the previous one plus
+    1 us) so consumers never see time go backwards.
     """
 
-    def __init__(self, window: int = 500) -> None:
-        self.window = window
-        self._offsets: List[float] = []
+    def __init__(self, window_s: float = 1.0) -> None:
+        if not (math.isfinite(window_s) and window_s > 0.0):
+            raise ValueError(f'window_s must be finite and > 0, got {window_s!r}')
+        self.window_s = float(window_s)
+        self._mins: Deque[Tuple[float, float]] = deque()   # (board s, offset), offsets rising
         self._last_raw: Optional[int] = None
         self._wraps = 0
         self._last_out: Optional[Tuple[float, float]] = None   # (board s, host s)
 
     def reset(self) -> None:
         """A new connection (the board may have restarted): forget everything."""
-        self._offsets.clear()
+        self._mins.clear()
         self._last_raw = None
         self._wraps = 0
         self._last_out = None
@@ -667,19 +682,28 @@ class ClockMap:
         self._last_raw = t_us
         return self._wraps * 2 ** 32 + t_us
 
+    @property
+    def offset(self) -> Optional[float]:
+        """The current offset host - board (s), None before any sample."""
+        return self._mins[0][1] if self._mins else None
+
     def to_host(self, t_us: int) -> Optional[float]:
         """Host time (s) of a board stamp with the current map (None before any sample)."""
-        if not self._offsets:
+        if not self._mins:
             return None
-        return self.board_seconds(t_us) + min(self._offsets)
+        return self.board_seconds(t_us) + self._mins[0][1]
 
     def update(self, t_us: int, host_rx: float) -> float:
         """Host time (s) of board stamp t_us received at host_rx (s)."""
         tb = self.board_seconds(t_us)
-        self._offsets.append(host_rx - tb)
-        if len(self._offsets) > self.window:
-            del self._offsets[0]
-        out = tb + min(self._offsets)
+        off = host_rx - tb
+        mins = self._mins
+        while mins and mins[-1][1] >= off:
+            mins.pop()
+        mins.append((tb, off))
+        while mins[0][0] <= tb - self.window_s:
+            mins.popleft()
+        out = tb + mins[0][1]
         if self._last_out is not None and tb > self._last_out[0]:
             out = max(out, self._last_out[1] + 1e-6)
         self._last_out = (tb, out)
