@@ -71,3 +71,15 @@ def test_hard_stop_holds_joint() -> None:
     sim = FishSimulator(joints='em', env='water')
     sim.step(1.0, voltages=[13.5, 13.5, 13.5], drive_mode='burst')
     assert np.all(sim.joint_angles() < sim.params.joint.theta_stop + 0.15)
+
+
+def test_swing_prescription_is_each_joints_sinusoid_with_its_derivatives():
+    from tuna_sim.joints import swing_prescription
+    f = swing_prescription(2.0, [0.1, 0.0], [0.3, 0.0], [0.5, 0.0], [2 * np.pi * 3, 0.0])
+    th, thd, thdd = f(2.05)
+    a = 0.5 + 2 * np.pi * 3 * 0.05
+    assert np.allclose(th, [0.1 + 0.3 * np.sin(a), 0.0], atol=1e-15)
+    h = 1e-6   # the derivatives against central differences of the angle
+    assert np.allclose(thd, (f(2.05 + h)[0] - f(2.05 - h)[0]) / (2 * h), atol=1e-7)
+    assert np.allclose(thdd, (f(2.05 + h)[1] - f(2.05 - h)[1]) / (2 * h), atol=1e-5)
+    assert thd[1] == thdd[1] == 0.0   # no reference: held straight

@@ -143,6 +143,21 @@ def held_prescription(t0: float, theta: np.ndarray, thetadot: np.ndarray,
     return f
 
 
+def swing_prescription(t0: float, offsets, amplitudes, phases, omegas) -> Prescription:
+    """Each joint on its own swing from t0: theta_k(t) = x_k + A_k sin(phi_k + w_k (t - t0)),
+    with its velocity and acceleration (the ideal joints following the CPG's swing parameters
+    over one period; a joint with no reference has x = A = w = 0: held straight). Evaluated
+    one time at a time (the simulator's ideal-joint runs are bit for bit those before it).
+    """
+    off, amp, ph, w = (np.asarray(v, dtype=float) for v in (offsets, amplitudes, phases, omegas))
+
+    def f(t: float):
+        a = ph + w * (t - t0)
+        sn, cn = np.sin(a), np.cos(a)
+        return off + amp * sn, amp * w * cn, -amp * w * w * sn
+    return f
+
+
 def travelling_wave(freq: float, amplitudes, phase_lag: float,
                     offsets: Optional[np.ndarray] = None, ramp: float = 0.0) -> Prescription:
     """theta_k(t) = A_k sin(2 pi f t - (k - 1) phi) (+ offset), joint k+1 lagging joint k.

@@ -47,6 +47,7 @@ from tuna_common.start_gate import StartGate
 from tuna_joint_control.measurements import battery_state, BATTERY_RATE_HZ, coil_state
 from tuna_msgs.msg import CoilCommand, CoilState, JointReference
 
+from .joints import swing_prescription
 from .node_params import problems as sim_problems, SIM
 from .params import FishParams
 from .simulator import FishSimulator
@@ -219,22 +220,13 @@ class SimNode(Node):
 
     def _prescription(self, refs: List[Optional[JointReference]]):
         """Joint trajectories over the next period from the references' swing parameters."""
-        t0 = self.sim.t
-        valid = [r is not None for r in refs]
-        off = np.array([r.offset if r else 0.0 for r in refs])
-        amp = np.array([r.amplitude if r else 0.0 for r in refs])
-        ph = np.array([r.phase if r else 0.0 for r in refs])
-        w = np.array([2.0 * math.pi * r.frequency if r else 0.0 for r in refs])
-        if not all(valid):
+        if not all(r is not None for r in refs):
             self.get_logger().warn('ideal joints without a reference: holding straight',
                                    throttle_duration_sec=5.0)
-
-        def f(t: float):
-            a = ph + w * (t - t0)
-            s, c = np.sin(a), np.cos(a)
-            return off + amp * s, amp * w * c, -amp * w * w * s
-
-        return f
+        return swing_prescription(
+            self.sim.t, [r.offset if r else 0.0 for r in refs],
+            [r.amplitude if r else 0.0 for r in refs], [r.phase if r else 0.0 for r in refs],
+            [2.0 * math.pi * r.frequency if r else 0.0 for r in refs])
 
     def _report_stall(self) -> None:
         if not self.running or self.finished:
