@@ -1,7 +1,8 @@
 """Packaging that tells the truth: what each package imports is what its package.xml declares
 (rosdep keys for third-party modules, package names for ROS and workspace packages), what is
 imported is pinned in the requirements file of its kind (runtime: requirements.txt; tests,
-lint and scripts: requirements-test.txt), and pytest.ini collects every test folder there is.
+lint and scripts: requirements-test.txt; the optional Ray extra: requirements-ray.txt, its
+modules only in OPTIONAL), and pytest.ini collects every test folder there is.
 
 Read from the sources (ast), not by importing them: a module imported inside a function counts.
 """
@@ -42,7 +43,12 @@ ROSDEP_KEY = {
     'rosbags': 'python3-rosbags-pip',
     'foxglove': 'python3-foxglove-sdk-pip',
     'yourdfpy': 'python3-yourdfpy-pip',
+    'ray': 'python3-ray-pip',
 }
+
+# Optional extras: module -> the requirements file that pins it (installed by `make ray` and
+# `make test`, not by `make setup`). Only these modules may come from an extra.
+OPTIONAL = {'ray': 'requirements-ray.txt'}
 
 # Test-only imports of a workspace package that depends on the importing one: declaring them
 # (test_depend) would make a dependency cycle, which colcon refuses to order. These tests
@@ -223,6 +229,11 @@ def _requirement_problems(imports: Dict[str, Set[str]], pinned: Dict[str, str],
     return out
 
 
+def _extras() -> Dict[str, Dict[str, str]]:
+    """Requirements file of an extra -> its pins."""
+    return {name: _pins(os.path.join(ROOT, name)) for name in sorted(set(OPTIONAL.values()))}
+
+
 def test_requirements_are_split_by_what_imports_them() -> None:
     run = _pins(os.path.join(ROOT, 'requirements.txt'))
     test = _pins(os.path.join(ROOT, 'requirements-test.txt'))
@@ -231,12 +242,21 @@ def test_requirements_are_split_by_what_imports_them() -> None:
         assert importlib.metadata.version(dist) == version, dist
     for dist, version in test.items():
         assert importlib.metadata.version(dist) == version, dist
+    extras = _extras()
+    for name, pins in extras.items():   # make test installs them
+        assert not set(pins) & (set(run) | set(test)), f'{name}: pinned twice'
+        for dist, version in pins.items():
+            assert importlib.metadata.version(dist) == version, (name, dist)
+    # An optional module is pinned by its distribution in its extra, and by nothing else.
+    optional = {_norm(d): extras[name][_norm(d)] for module, name in OPTIONAL.items()
+                for d in importlib.metadata.packages_distributions()[module]}
     ros = _ros_packages()
     runtime: Dict[str, Set[str]] = {}
     for p in PYTHON_PACKAGES:
         for module, files in p.run_imports.items():
             runtime.setdefault(module, set()).update(files)
-    problems = _requirement_problems(runtime, run, 'requirements.txt', ros)
+    problems = _requirement_problems(runtime, {**run, **optional},
+                                     'requirements.txt (or an extra: OPTIONAL)', ros)
     others: Dict[str, Set[str]] = {}
     for p in PYTHON_PACKAGES:
         for module, files in p.test_imports.items():
@@ -244,11 +264,14 @@ def test_requirements_are_split_by_what_imports_them() -> None:
     for folder in ('tests', 'bench', 'scripts'):
         for module, files in _imports(_py_files(os.path.join(ROOT, folder))).items():
             others.setdefault(module, set()).update(files)
-    problems += _requirement_problems(others, {**run, **test},
+    problems += _requirement_problems(others, {**run, **test, **optional},
                                       'requirements.txt or requirements-test.txt', ros)
     assert not problems, '\n'.join(problems)
-    # ... and the check can fail: a runtime import pinned only for the tests.
+    # ... and the check can fail: a runtime import pinned only for the tests, and one that
+    # only an extra's dependencies pin (requests comes with ray, it is not OPTIONAL).
     assert _requirement_problems({'scipy': {'x.py'}}, run, 'requirements.txt', ros)
+    assert _requirement_problems({'requests': {'x.py'}}, {**run, **optional},
+                                 'requirements.txt', ros)
 
 
 def _testpaths() -> List[str]:

@@ -27,6 +27,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-optuna</exec_depend>
   <exec_depend>python3-sqlalchemy</exec_depend>
+  <!-- The optional Ray executor (tuna_sim/executors.py; requirements-ray.txt): only with
+       TUNA_WITH_RAY=1 in the environment of rosdep. -->
+  <exec_depend condition="$TUNA_WITH_RAY == 1">python3-ray-pip</exec_depend>
   
   <test_depend>python3-pytest</test_depend>
 

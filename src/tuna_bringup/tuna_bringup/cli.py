@@ -3,6 +3,7 @@ heading, teleop, emulator (``./tuna --help``)."""
 
 import argparse
 import math
+import os
 import sys
 from typing import Any, Dict, List, Optional
 
@@ -157,6 +158,8 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         reasons.append(f'--bus-voltage must be in [{v_lo:g}, {v_hi:g}] V')
     if any(abs(x) > constants.JOINT_STOP_RAD for x in amps):
         reasons.append(f'--amplitudes beyond the {constants.JOINT_STOP_RAD:g} rad joint stop')
+    from . import executor_cli
+    reasons += executor_cli.problems(a)
     from tuna_sim.params import FishParams
     params = FishParams().with_fin_joint(a.fin)
     body = params.body.length
@@ -170,15 +173,28 @@ def cmd_sweep(a: argparse.Namespace) -> int:
                                          else sweep.SweepConfig.bus_voltage),
                             amplitudes=amps, controller_mode=a.controller_mode,
                             tank_length=a.tank_length, params=params)
+    from tuna_sim.executors import ExecutorError
     t0 = time.monotonic()
-    sweep.warm_up(cfg, freqs[0], lags[0])  # once per process: numba's cache loaded
+    workers = min(a.workers or os.cpu_count() or 1, len(freqs) * len(lags))
+    try:   # local: numba's cache loaded once here, before the workers fork
+        executor = executor_cli.open_executor(a, workers,
+                                              warm=lambda: sweep.warm_up(cfg, freqs[0], lags[0]))
+    except ExecutorError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
     t1 = time.monotonic()
-    rows = sweep.run_grid(freqs, lags, cfg, workers=a.workers,
-                          progress=sweep.progress_bar(sys.stderr))
+    done = False
+    try:
+        rows = sweep.run_grid(freqs, lags, cfg, progress=sweep.progress_bar(sys.stderr),
+                              executor=executor)
+        done = True
+    finally:
+        executor.close(cancel=not done)
     sweep.write_csv(rows, a.out)
+    start = 'loading the compiled kernels' if a.executor == 'local' else 'connecting to Ray'
     print(f'{len(rows)} cells ({a.joints} joints, {a.env}, {a.fin} fin) in '
-          f'{time.monotonic() - t1:.2f} s wall (after {t1 - t0:.2f} s loading the compiled '
-          f'kernels) -> {a.out}')
+          f'{time.monotonic() - t1:.2f} s wall on {executor.describe()} (after '
+          f'{t1 - t0:.2f} s {start}) -> {a.out}')
     if a.plot:
         png = a.out.rsplit('.', 1)[0] + '.png'
         sweep.plot(rows, png, f'{a.joints} joints, {a.env}, {a.fin} fin, {cfg.duration:g} s runs')
@@ -291,7 +307,11 @@ def build_parser() -> argparse.ArgumentParser:
                     default='open_loop', help='em joints: joint controller mode')
     sw.add_argument('--tank-length', type=float, default=1.5,
                     help='tank of the tank_speed_mps trial, m (default 1.5, the paper\'s)')
-    sw.add_argument('--workers', type=int, default=None, help='processes (default: cores)')
+    sw.add_argument('--workers', type=int, default=None,
+                    help='local processes (default: cores); with --executor ray, at most this '
+                    'many cells at once')
+    from .executor_cli import add_arguments as add_executor_arguments
+    add_executor_arguments(sw, 'cells')
     sw.add_argument('--out', required=True, help='CSV file')
     sw.add_argument('--plot', action='store_true', help='also write FILE.png (matplotlib)')
     sw.set_defaults(func=cmd_sweep)

@@ -38,8 +38,8 @@ def cmd_optimize(a: argparse.Namespace) -> int:
                        f'{a.objective!r})')
     if a.trials < 1:
         reasons.append('--trials must be at least 1')
-    if a.workers is not None and a.workers < 1:
-        reasons.append('--workers must be at least 1')
+    from . import executor_cli
+    reasons += executor_cli.problems(a)
     if a.batch < 1:
         reasons.append('--batch must be at least 1')
     if not (math.isfinite(a.duration) and a.duration > 0.0):
@@ -73,11 +73,21 @@ def cmd_optimize(a: argparse.Namespace) -> int:
     if reasons:
         print('error: ' + '; '.join(reasons), file=sys.stderr)
         return 2
+    from tuna_sim.executors import ExecutorError
+    workers = a.workers or os.cpu_count() or 1
+    t0 = time.monotonic()
+    try:
+        executor = executor_cli.open_executor(a, workers,
+                                              warm=lambda: sweep.warm_up(cfg.cell, 3.0, 0.3))
+    except ExecutorError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
     os.makedirs(a.out, exist_ok=True)
     storage = opt.storage_url(a.out, a.storage)
     try:
         study = opt.open_study(cfg, storage, a.study_name)
     except ValueError as exc:
+        executor.close()
         print(f'error: {exc}', file=sys.stderr)
         return 2
     before = len(study.trials)
@@ -86,10 +96,6 @@ def cmd_optimize(a: argparse.Namespace) -> int:
         if stale:
             print(f'{stale} trials left running by an interrupted run marked failed',
                   file=sys.stderr)
-    workers = a.workers or os.cpu_count() or 1
-    t0 = time.monotonic()
-    executor = opt.EXECUTORS[a.executor](
-        workers, warm=lambda: sweep.warm_up(cfg.cell, 3.0, 0.3))
     interrupted = False
     try:
         # A --storage study may be shared with other processes: a salt of this one's own.
@@ -110,7 +116,7 @@ def cmd_optimize(a: argparse.Namespace) -> int:
               f'under way failed; the outputs are written -> {a.out}', file=sys.stderr)
         return 130
     print(f'{a.trials} trials of {a.duration:g} s ({before} before, {total} in the study) on '
-          f'{workers} worker{"s" if workers > 1 else ""} in {t1 - t0:.1f} s -> {a.out}')
+          f'{executor.describe()} in {t1 - t0:.1f} s -> {a.out}')
     if best is None:
         print('no feasible trial: no best.yaml (every gait broke a limit or failed; see '
               'trials.csv)')
@@ -130,8 +136,10 @@ def add_parser(sub) -> None:
                    help=f'{" | ".join(opt.OBJECTIVES)} (maximise speed, minimise cost)')
     o.add_argument('--trials', type=int, default=50, help='trials to add (default 50)')
     o.add_argument('--workers', type=int, default=None,
-                   help='local processes (default: cores); the trials do not depend on it')
-    o.add_argument('--executor', choices=tuple(opt.EXECUTORS), default='local')
+                   help='local processes (default: cores); with --executor ray, at most this '
+                   'many trials at once; the trials do not depend on it')
+    from .executor_cli import add_arguments as add_executor_arguments
+    add_executor_arguments(o, 'trials')
     o.add_argument('--storage', help='optuna storage URL, e.g. an RDB that many processes '
                    'share (their trials then depend on the timing); default the SQLite file '
                    'DIR/optuna.db (reproducible)')

@@ -40,19 +40,18 @@ Each evaluation depends only on its parameters and the seed, and the sampler's a
 the study's trials, so the trials are the same whatever the number of workers, and a study
 resumed from its storage continues as an uninterrupted one would when the earlier runs ended
 on a batch boundary. Processes that share a study in an RDB (``--storage``) each salt their
-samplers (run_trials' ``salt``): their trials then depend on the timing. Executors
-(:data:`EXECUTORS`): 'local', worker processes on this machine; an executor is anything with
-``imap_unordered(fn, tasks)`` and ``close()``.
+samplers (run_trials' ``salt``): their trials then depend on the timing. The trials run on
+an executor of tuna_sim.executors (the sweep's seam: worker processes of this machine, or a
+Ray cluster), and a batch's trials are told in trial order whatever the order they finish in.
 """
 
 import csv
 import json
 import math
 import os
-import signal
 import sys
 from dataclasses import asdict, dataclass, field, replace
-from typing import (Any, Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple,
+from typing import (Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple,
                     TYPE_CHECKING)
 
 import numpy as np
@@ -314,46 +313,6 @@ def _task(args: Tuple[int, Dict[str, Any], OptimizeConfig]) -> Tuple[int, Dict[s
         return number, {}, f'{type(exc).__name__}: {exc}'
 
 
-class LocalExecutor:
-    """Trials in ``workers`` processes of this machine (1: in this process). The workers are
-    forked once the compiled kernels are loaded here (from a fork server when rclpy is
-    loaded, as sweep.run_cells does), and kept for the whole study."""
-
-    def __init__(self, workers: int = 1, warm: Optional[Callable[[], None]] = None) -> None:
-        if not (isinstance(workers, int) and workers >= 1):
-            raise ValueError('workers must be a positive integer')
-        self.workers = workers
-        self._pool = None
-        if warm is not None:
-            warm()
-        if workers > 1:
-            from . import sweep
-            self._pool = sweep.pool_context().Pool(workers, initializer=_ignore_sigint)
-
-    def imap_unordered(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[Any]:
-        if self._pool is None:
-            return map(fn, tasks)
-        return self._pool.imap_unordered(fn, tasks)
-
-    def close(self, cancel: bool = False) -> None:
-        """Wait for the workers to finish (``cancel``: stop them at once)."""
-        if self._pool is not None:
-            if cancel:
-                self._pool.terminate()
-            else:
-                self._pool.close()
-            self._pool.join()
-            self._pool = None
-
-
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the process that tells the study (it fails their trials)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-EXECUTORS = {'local': LocalExecutor}
-
-
 def storage_url(out_dir: str, storage: Optional[str]) -> str:
     """The study's storage: ``storage`` (an RDB URL) or the SQLite file DIR/optuna.db."""
     return storage or 'sqlite:///' + os.path.abspath(os.path.join(out_dir, 'optuna.db'))
@@ -424,10 +383,11 @@ def fail_stale(study: Any) -> int:
 def run_trials(study: Any, cfg: OptimizeConfig, n_trials: int, executor: Any,
                progress: Optional[Callable[[int, int, Any], None]] = None,
                salt: Optional[int] = None) -> None:
-    """Ask, evaluate and tell ``n_trials`` more trials in batches of ``cfg.batch``;
-    ``progress(done, n_trials, best)`` after each (best: best_trial(study) or None). If it
-    is interrupted (KeyboardInterrupt), the batch's trials not yet told are told failed
-    ('interrupted') before the exception goes on. ``salt``: a number of this process's own
+    """Ask, evaluate (on ``executor``, tuna_sim.executors) and tell ``n_trials`` more trials
+    in batches of ``cfg.batch``, each batch's in trial order; ``progress(done, n_trials,
+    best)`` after each (best: best_trial(study) or None). If it is interrupted
+    (KeyboardInterrupt), the batch's trials not yet told are told failed ('interrupted')
+    before the exception goes on. ``salt``: a number of this process's own
     when other processes ask trials of the same study (an RDB), so that two that start a
     batch at the same trial count do not ask the same gaits; the trials then depend on the
     processes' timing (None: reproducible)."""
@@ -442,11 +402,16 @@ def run_trials(study: Any, cfg: OptimizeConfig, n_trials: int, executor: Any,
                 pending[t.number] = t
             tasks = [(n, cfg.space.suggest(t), cfg) for n, t in pending.items()]
             params = {n: p for n, p, _ in tasks}
+            order = sorted(pending)   # told in this order: the study's, whatever finishes first
+            arrived: Dict[int, Tuple[Dict[str, Any], str]] = {}
             for number, fig, error in executor.imap_unordered(_task, tasks):
-                _tell(study, cfg, pending.pop(number), params[number], fig, error)
-                done += 1
-                if progress:
-                    progress(done, n_trials, best_trial(study, cfg.objective))
+                arrived[number] = (fig, error)
+                while order and order[0] in arrived:
+                    n = order.pop(0)
+                    _tell(study, cfg, pending.pop(n), params[n], *arrived.pop(n))
+                    done += 1
+                    if progress:
+                        progress(done, n_trials, best_trial(study, cfg.objective))
         except BaseException:
             running = {t.number for t in study.get_trials(
                 deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))}

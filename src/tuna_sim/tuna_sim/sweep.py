@@ -27,7 +27,9 @@ Figures per cell, over the second half of the run [T/2, T] (samples at the contr
                      measured Table III in a 1.5 m glass tank, too short for the second-half
                      window at 3 Hz (the fish covers ~1.4 m in 10 s there)
 
-:func:`run_grid` spreads the cells over worker processes (fork; the compiled kernel is shared).
+:func:`run_grid` spreads the cells over an executor (tuna_sim.executors: worker processes of
+this machine, forked so that the compiled kernel is shared, or a Ray cluster); the rows are in
+cell order whatever the order the cells finish in.
 
 The robot is ``SweepConfig.params``; e.g. ``FishParams().with_fin_joint('passive')`` puts the
 caudal fin on its passive spring-damper joint (``tuna sweep --fin passive``).
@@ -38,7 +40,7 @@ import math
 import multiprocessing as mp
 import sys
 from dataclasses import dataclass, field, replace
-from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from tuna_common import constants
@@ -317,43 +319,41 @@ def warm_up(cfg: SweepConfig, frequency_hz: float = 3.0, phase_lag_pi: float = 0
 
 def run_grid(frequencies: Sequence[float], phase_lags_pi: Sequence[float], cfg: SweepConfig,
              workers: Optional[int] = None,
-             progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
+             progress: Optional[Callable[[int, int], None]] = None,
+             executor: Optional[Any] = None) -> List[Dict[str, float]]:
     """All cells (frequency-major order); ``workers`` processes (None: all cores; 1: in
-    this process); ``progress(done, total)`` after each cell."""
+    this process) or an ``executor``; ``progress(done, total)`` after each cell."""
     return run_cells([(f, lag) for f in frequencies for lag in phase_lags_pi], cfg, workers,
-                     progress)
+                     progress, executor)
 
 
 def run_cells(cells: Sequence[Tuple[float, float]], cfg: SweepConfig,
               workers: Optional[int] = None,
-              progress: Optional[Callable[[int, int], None]] = None) -> List[Dict[str, float]]:
-    """The figures of the given (frequency Hz, phase lag pi) cells, in their order; workers
-    and progress as in :func:`run_grid`."""
+              progress: Optional[Callable[[int, int], None]] = None,
+              executor: Optional[Any] = None) -> List[Dict[str, float]]:
+    """The figures of the given (frequency Hz, phase lag pi) cells, in their order whatever
+    the order they finish in; progress as in :func:`run_grid`. ``executor``: where the cells
+    run (tuna_sim.executors; the caller closes it); None: a LocalExecutor of ``workers``
+    processes (None: all cores, at most one per cell; 1: this process), its workers forked
+    once the compiled kernels are loaded here."""
+    from .executors import LocalExecutor
     cells = [(float(f), float(lag)) for f, lag in cells]
     tasks = [(i, f, lag, cfg) for i, (f, lag) in enumerate(cells)]
     results: List[Optional[Dict[str, float]]] = [None] * len(cells)
-    workers = workers or mp.cpu_count() or 1
-    workers = min(workers, len(cells))
-    done = 0
-    if workers <= 1:
-        for task in tasks:
-            i, res = _cell_task(task)
+    own = executor is None
+    if own:
+        n = max(1, min(workers or mp.cpu_count() or 1, len(cells)))
+        executor = LocalExecutor(n, warm=(lambda: warm_up(cfg, *cells[0])) if n > 1 else None)
+    cancel = True
+    try:
+        for done, (i, res) in enumerate(executor.imap_unordered(_cell_task, tasks), 1):
             results[i] = res
-            done += 1
             if progress:
                 progress(done, len(cells))
-    else:
-        # Load the compiled kernels once here; forked workers inherit them. A process that
-        # has loaded rclpy may run middleware threads (not visible to Python) that a fork
-        # would copy mid-lock, so then the workers come from a clean fork server and load
-        # the kernels from numba's on-disk cache.
-        warm_up(cfg, cells[0][0], cells[0][1])
-        with pool_context().Pool(workers) as pool:
-            for i, res in pool.imap_unordered(_cell_task, tasks):
-                results[i] = res
-                done += 1
-                if progress:
-                    progress(done, len(cells))
+        cancel = False
+    finally:
+        if own:
+            executor.close(cancel=cancel)
     return [r for r in results if r is not None]
 
 
