@@ -32,6 +32,8 @@ import math
 import struct
 from typing import Callable, Deque, Dict, List, Optional, Tuple, Union
 
+from tuna_common.constants import BUS_VOLTAGE_V
+
 START = b'\xa5\x5a'
 VERSION = 2
 HEADER_LEN = 7
@@ -268,7 +270,7 @@ class Config:
 
     telemetry_hz: int = 100
     watchdog_ms: int = 100
-    max_voltage: float = 13.5
+    max_voltage: float = BUS_VOLTAGE_V
     max_current: float = 12.0
     ground_truth: bool = True
     lockstep: bool = False
