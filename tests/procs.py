@@ -53,3 +53,12 @@ def kill_leftovers(run_dir):
         except OSError:
             pass
     return sorted(left)
+
+
+def finish(proc, run_dir):
+    """A test's cleanup of a `tuna run` it started: killed if still running, then every node
+    process it left; their names."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    return kill_leftovers(run_dir)

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 import faultrig
-from procs import kill_leftovers, node_pids, proc_sample  # noqa: F401 (the rig's API)
+from procs import finish, kill_leftovers, node_pids, proc_sample  # noqa: F401 (the rig's API)
 from tuna_sim.emulator import control
 
 CAMPAIGN = [dict(at=5.0, fault='stall', seconds=0.3), dict(at=12.0, fault='reset'),
@@ -77,10 +77,7 @@ def soak(folder, duration, period=5.0, domain=None, faults=CAMPAIGN, repeat=REPE
                 time.sleep(0.1)
         _, err = run.communicate(timeout=60)
     finally:
-        if run.poll() is None:
-            run.kill()
-            run.wait()
-        kill_leftovers(run_dir)
+        finish(run, run_dir)
         emu.stop()
     return dict(samples=samples, recording=recording, link=link, code=run.returncode,
                 stderr=err, run_dir=run_dir, emulator_log=emu.log)

@@ -8,7 +8,7 @@ import subprocess
 import time
 
 from conftest import next_domain, ROOT
-from procs import kill_leftovers, node_pids
+from procs import finish, node_pids
 
 
 def _policy(pid):
@@ -52,10 +52,7 @@ def test_realtime_scheduling_reaches_the_hot_nodes_only(runs_dir, tmp_path):
         proc.send_signal(2)
         out, err = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        kill_leftovers(run_dir)
+        finish(proc, run_dir)
     if 'real-time scheduling refused by the system' in err:
         assert not any(p[0] == os.SCHED_FIFO for pol in seen.values() for p in pol)
         return
