@@ -134,7 +134,7 @@ class Board:
         self.has_ground_truth = ground_truth
         self.on_telemetry = on_telemetry
         self.session = secrets.randbits(32) if session is None else session & 0xFFFFFFFF
-        self.counters = BoardCounters()
+        self._counts = BoardCounters()
         self.applied = np.zeros(p.N_JOINTS)       # bridge voltages of the last tick, V
         self._out = bytearray()
         self._booted = False
@@ -142,6 +142,8 @@ class Board:
         self._truth: Optional[p.GroundTruth] = None
         self._trips_seen = 0
         self._drive = fc.Drive()
+        self._now = fc.Sensors()   # the tick's currents and bus (no noise drawn)
+        self._now.hall[:] = [p.HALL_ZERO] * p.N_JOINTS
 
         self._lib = fc.core_library()
         self._mem = ctypes.create_string_buffer(self._lib.tjh_board_size())
@@ -185,6 +187,12 @@ class Board:
                         bool(c.flags & p.CONFIG_GROUND_TRUTH), bool(c.flags & p.CONFIG_LOCKSTEP))
 
     @property
+    def counters(self) -> BoardCounters:
+        """The core's counters (and the command latency, the watchdog trips) up to now."""
+        self._sync_counters()
+        return self._counts
+
+    @property
     def configured(self) -> bool:
         return bool(self._lib.tjh_board_configured(self._b))
 
@@ -221,11 +229,12 @@ class Board:
         """After each TELEMETRY the core sends: its ground truth (same sample) if asked for;
         the log and counters for a first sending only (a lockstep resend is no new sample)."""
         if not self._lib.tjh_board_in_resend(self._b):
+            self._sync_counters()   # the commands applied since the last one: their latency
             t = t.contents
             tel = p.Telemetry(t.t_us, tuple(t.hall), tuple(t.gyro), tuple(t.accel),
                               tuple(t.current_ma), t.bus_mv, t.status, t.last_cmd_seq)
             self._last_tel_t = self.t
-            self.counters.telemetry_sent += 1
+            self._counts.telemetry_sent += 1
             if self.on_telemetry is not None:
                 self.on_telemetry(tel)
         cfg = self._lib.tjh_board_config(self._b).contents
@@ -234,7 +243,9 @@ class Board:
             self._lib.tj_board_send(self._b, mid, payload, len(payload))
 
     def _sync_counters(self) -> None:
-        c, mine = self._counters.contents, self.counters
+        """The core's counters into ``counters``: after each receive, before each telemetry
+        (so a command's latency counts from the telemetry before it) and when read."""
+        c, mine = self._counters.contents, self._counts
         new = int(c.commands) - mine.commands
         if new > 0 and self._last_tel_t is not None and len(mine.command_latency) < 100_000:
             t_cmd = self._lib.tjh_board_last_cmd_us(self._b) * 1e-6   # board time applied
@@ -315,34 +326,36 @@ class Board:
         the step, sampled only when a telemetry is due (so the sensor noise is drawn once per
         telemetry). A frozen firmware (a stall) sends nothing; its board time and watchdog go
         on."""
-        d = self._drive
-        self._lib.tj_board_tick_begin(self._b, ctypes.byref(self._sensors(True)),
-                                      ctypes.byref(d))
+        d, now = self._drive, self._currents_now()
+        self._lib.tj_board_tick_begin(self._b, ctypes.byref(now), ctypes.byref(d))
         if self._sag is not None and self.t + 1e-9 >= self._sag[1]:
             self._sag = None
         bus = self.bus_now
-        volts = np.clip([d.mv[k] * p.VOLT_LSB if d.on_mask >> k & 1 else 0.0
-                         for k in range(p.N_JOINTS)], -bus, bus)
+        mv, on = d.mv, d.on_mask
+        volts = np.array([min(bus, max(-bus, mv[k] * p.VOLT_LSB)) if on >> k & 1 else 0.0
+                          for k in range(p.N_JOINTS)])
         self.applied = volts
         self.sim.step(self.sim.dt, voltages=volts,
                       drive_mode='burst' if d.drive_mode == 1 else 'cruise')
         if self.frozen:
             self._lib.tj_board_tick_end_silent(self._b)
-        else:
-            due = self._lib.tj_board_telemetry_due(self._b)
-            self._lib.tj_board_tick_end(self._b, ctypes.byref(self._sensors(not due)))
-        self._sync_counters()
+        elif self._lib.tj_board_telemetry_due(self._b):
+            self._lib.tj_board_tick_end(self._b, ctypes.byref(self._sensors()))
+        else:   # nothing is sent from the sensors: the start's currents stand in
+            self._lib.tj_board_tick_end(self._b, ctypes.byref(now))
 
     # ------------------------------------------------------------------ the fish's sensors
-    def _sensors(self, currents_only: bool = False) -> fc.Sensors:
-        """The sensors for the core: the coil currents and the bus only (no noise drawn), or
-        a full sample (and its ground truth, kept for the telemetry hook)."""
-        if currents_only:
-            s = fc.Sensors()
-            s.hall[:] = [p.HALL_ZERO] * p.N_JOINTS
-            s.current_ma[:] = [_sat16(i / p.CURRENT_LSB) for i in self.sim.currents()]
-            s.bus_mv = int(round(self.bus_now / p.BUS_LSB)) & 0xFFFF
-            return s
+    def _currents_now(self) -> fc.Sensors:
+        """The sensors the limits act on: the coil currents and the bus now (no noise drawn;
+        the Hall counts stand at the zero)."""
+        s = self._now
+        s.current_ma[:] = [_sat16(i / p.CURRENT_LSB) for i in self.sim.currents()]
+        s.bus_mv = int(round(self.bus_now / p.BUS_LSB)) & 0xFFFF
+        return s
+
+    def _sensors(self) -> fc.Sensors:
+        """A full sample of the sensors for the core (and its ground truth, kept for the
+        telemetry hook)."""
         hall, gyro, accel, cur, bus_mv, self._truth = self.sample()
         u16, i16 = ctypes.c_uint16 * 3, ctypes.c_int16 * 3
         return fc.Sensors(u16(*hall), i16(*gyro), i16(*accel), i16(*cur), bus_mv)
