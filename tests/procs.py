@@ -8,6 +8,8 @@ VmRSS of /proc/PID/status (bytes), the entries of /proc/PID/fd, utime + stime of
 import os
 import signal
 
+from tuna_bringup.graph import COMPOSED
+
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -26,7 +28,8 @@ def proc_sample(pid):
 
 
 def node_pids(run_dir):
-    """name -> pid of every node process of a run (its --params-file names the run folder)."""
+    """name -> pid of every node process of a run (its --params-file names the run folder);
+    the composed process by its name, graph.COMPOSED."""
     out = {}
     for pid in os.listdir('/proc'):
         if not pid.isdigit():
@@ -39,6 +42,8 @@ def node_pids(run_dir):
         if not any(run_dir in a for a in args) or '--ros-args' not in args:
             continue
         names = [a.split(':=', 1)[1] for a in args if a.startswith('__node:=')]
+        if 'tuna_common.compose' in args:
+            names = [COMPOSED]
         out[names[0] if names else f'pid{pid}'] = int(pid)
     return out
 
