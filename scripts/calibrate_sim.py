@@ -657,6 +657,128 @@ def run_identify(params: FishParams, pivot_duration: float) -> None:
               % (x0, x[0], x[1], x[2], _scores(r), n))
 
 
+# --uncertainty: the Jacobian of each stage at the stored values (central differences with
+# these absolute steps, units of the parameter), the covariance s^2 (J^T J)^-1
+# (tuna_sim.uncertainty) and, with --write, the table tuna_sim/param_covariance.py.
+UNCERTAINTY_STEPS = {'pivot.inertia': 5e-4, 'pivot.damping': 2e-3, 'fluid.cd_axial': 0.02,
+                     'fin.k_lift': 0.05, 'joint.k0': 0.0075, 'joint.viscous': 0.0037,
+                     'joint.coulomb': 0.002}
+# (stage, every parameter of its fit, the subsets of them left free (the last: what is
+# stored), the known sigma of its residuals or None). Held: the bearing damping (1 sd 0.042
+# N m s/rad on 0.0215 with both free), k_lift (on its bound pi), the Coulomb term (1 sd 0.20 N m
+# on 0.0034 with all three free) and k0 (1 sd 0.37 N m/A on 0.25 with the Coulomb term held;
+# its profile is flat from x 1.45 to x 2.0 of 0.15 N m/A: --identify).
+UNCERTAINTY_STAGES = (
+    ('pivot', ('pivot.inertia', 'pivot.damping'), (('pivot.inertia',),), None),
+    ('fluid', ('fluid.cd_axial', 'fin.k_lift'), (('fluid.cd_axial',),), 1.0),
+    ('joint', ('joint.k0', 'joint.viscous', 'joint.coulomb'),
+     (('joint.k0', 'joint.viscous'), ('joint.viscous',)), None))
+COVARIANCE_PATH = os.path.join(os.path.dirname(__file__), '..', 'src', 'tuna_sim', 'tuna_sim',
+                               'param_covariance.py')
+
+
+def stage_residuals(params: FishParams, stage: str, pivot_duration: float
+                    ) -> Callable[[Dict[str, float]], np.ndarray]:
+    """The residual vector of stage 'pivot' (Table II, 12 swing factors), 'fluid' (Fig. 17,
+    speed / 0.005 m/s and rise / 0.25 s) or 'joint' (Table III, 12 tank speeds m/s) as a
+    function of named parameter values ('group.field') set on ``params``."""
+    from tuna_sim.uncertainty import with_values
+    cells = cells_of(all_cells())
+    if stage == 'pivot':
+        return lambda v: swing_cells(with_values(params, v), cells, pivot_duration) - \
+            table2_array().ravel()
+    if stage == 'fluid':
+        def fluid(v: Dict[str, float]) -> np.ndarray:
+            speed, rise = fig17(with_values(params, v))
+            return np.array([(speed - FIG17_SPEED) / SPEED_SCALE,
+                             ((rise if math.isfinite(rise) else 10.0) - FIG17_RISE)
+                             / RISE_SCALE])
+        return fluid
+    return lambda v: table3_prototype_cells(with_values(params, v), cells) - \
+        table3_array().ravel()
+
+
+def stage_covariance(params: FishParams, stage: str, names: Sequence[str],
+                     pivot_duration: float, sigma: Optional[float] = None):
+    """(FitCovariance, Jacobian, residuals) of ``stage`` in the parameters ``names`` at
+    their values in ``params`` (tuna_sim.uncertainty.covariance; ``sigma`` as there)."""
+    from tuna_sim import uncertainty as unc
+    res = stage_residuals(params, stage, pivot_duration)
+    x0 = [unc.get_value(params, k) for k in names]
+    jac, r0 = unc.fd_jacobian(lambda x: res(dict(zip(names, x))), x0,
+                              [UNCERTAINTY_STEPS[k] for k in names])
+    return unc.covariance(jac, r0, sigma), jac, r0
+
+
+def _show_covariance(title: str, names: Sequence[str], params: FishParams, fc) -> None:
+    from tuna_sim.uncertainty import get_value
+    x = [get_value(params, k) for k in names]
+    lo, hi = fc.intervals(x)
+    print('%s: dof %d, s %s, cond(J^T J, columns scaled) %.3g, least determined %s'
+          % (title, fc.dof, 'known (1)' if fc.known_sigma else '%.4g' % math.sqrt(fc.s2),
+             fc.condition, ' '.join('%+.3f %s' % (w, k) for w, k in zip(fc.weak, names))))
+    corr = fc.cov / np.outer(fc.std(), fc.std())
+    for i, k in enumerate(names):
+        print('  %-15s %.5g +- %.3g (1 sd), 95 %% [%.5g, %.5g]; corr %s'
+              % (k, x[i], fc.std()[i], lo[i], hi[i],
+                 ' '.join('%+.3f' % c for c in corr[i])))
+
+
+def run_uncertainty(params: FishParams, pivot_duration: float, write: bool) -> None:
+    """``--uncertainty``: each stage's Jacobian covariance at the stored values, with every
+    parameter free (identifiability: condition number, least determined combination) and
+    with the held ones held (what is stored); ``write``: the stored table."""
+    print('== uncertainty: Jacobian covariance at the stored values (pivot runs %.1f s) =='
+          % pivot_duration)
+    blocks = []
+    for stage, free, subsets, sigma in UNCERTAINTY_STAGES:
+        t0 = time.perf_counter()
+        fc, jac, r0 = stage_covariance(params, stage, free, pivot_duration, sigma)
+        print('%s: residuals at the stored values %s (%.0f s)' % (
+            stage, _scores(r0) if sigma is None else np.array2string(r0, precision=3),
+            time.perf_counter() - t0))
+        _show_covariance('  all free', free, params, fc)
+        from tuna_sim.uncertainty import covariance
+        for held in subsets:
+            fh = covariance(jac[:, [free.index(k) for k in held]], r0, sigma)
+            _show_covariance('  %s held' % ', '.join(sorted(set(free) - set(held))),
+                             held, params, fh)
+        blocks.append((held, fh.cov))
+    names = [k for h, _ in blocks for k in h]
+    cov = np.zeros((len(names), len(names)))
+    i = 0
+    for h, c in blocks:
+        cov[i:i + len(h), i:i + len(h)] = c
+        i += len(h)
+    if write:
+        from tuna_sim.uncertainty import get_value
+        with open(COVARIANCE_PATH, 'w') as fh_out:
+            fh_out.write(_covariance_source(names, [get_value(params, k) for k in names], cov,
+                                            pivot_duration))
+        print('written: %s' % os.path.normpath(COVARIANCE_PATH))
+
+
+def _covariance_source(names: Sequence[str], at: Sequence[float], cov: np.ndarray,
+                       pivot_duration: float) -> str:
+    rows = ',\n'.join('    (%s)' % ', '.join('%.6e' % v for v in row) for row in cov)
+    return (
+        '"""The covariance of the calibrated parameters (issue 16 item 5): written by\n'
+        '``scripts/calibrate_sim.py --uncertainty --write`` (pivot runs of %g s); do not edit.\n'
+        '\n'
+        'Each stage\'s block is s^2 (J^T J)^-1 of its Jacobian at the stored values of\n'
+        'tuna_sim/params.py (AT; tuna_sim.uncertainty), the held parameters held: Table II\n'
+        '(pivot.inertia; damping held), Fig. 17 (fluid.cd_axial; residuals divided by their\n'
+        'tolerances 0.005 m/s and 0.25 s, k_lift on its bound pi held), Table III\n'
+        '(joint.viscous N m s/rad; k0 and coulomb held: not determined). The stages are\n'
+        'fitted apart: no covariance between blocks. Units: the parameters\' own, squared.\n'
+        '"""\n\n'
+        'NAMES = (%s)\n'
+        'AT = (%s)\n'
+        'COVARIANCE = (\n%s,\n)\n'
+        % (pivot_duration, ', '.join(repr(k) for k in names),
+           ', '.join(repr(float(v)) for v in at), rows))
+
+
 def _show(name: str, z: np.ndarray, ref: np.ndarray) -> None:
     print('%s (rows 1, 3 Hz; columns %s pi):' % (name, ', '.join('%g' % a for a in LAGS)))
     for row in z:
@@ -689,6 +811,11 @@ def main() -> int:
     ap.add_argument('--coil-sensitivity', action='store_true',
                     help="only the 'coil' model's fit with its held friction and servo "
                     'reading changed')
+    ap.add_argument('--uncertainty', action='store_true',
+                    help='only the parameter covariance of stages a, b, d from their Jacobians '
+                    'at the stored values (and with every parameter free: identifiability)')
+    ap.add_argument('--write', action='store_true',
+                    help='with --uncertainty: write tuna_sim/param_covariance.py')
     ap.add_argument('--table3-held', action='store_true',
                     help='also fit the fluid to Table III with the gait held, at three Fig. 17 '
                     'targets (report only)')
@@ -701,6 +828,10 @@ def main() -> int:
             run_coil(defaults)
         if a.coil_sensitivity:
             run_coil_sensitivity(defaults)
+        print('\nruntime %.1f s' % (time.perf_counter() - t_start))
+        return 0
+    if a.uncertainty:
+        run_uncertainty(defaults, pdur, a.write)
         print('\nruntime %.1f s' % (time.perf_counter() - t_start))
         return 0
     if a.crossval or a.identify:
