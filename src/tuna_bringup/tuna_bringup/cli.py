@@ -165,6 +165,17 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     body = params.body.length
     if not (math.isfinite(a.tank_length) and a.tank_length > body):
         reasons.append(f'--tank-length must be longer than the fish ({body:.3f} m)')
+    table = None
+    if a.uncertainty is not None:
+        from tuna_sim import uncertainty
+        if not 2 <= a.uncertainty <= 1000:
+            reasons.append('--uncertainty must be 2 .. 1000 parameter draws')
+        table = uncertainty.stored()
+        stale = table.stale(params)
+        if stale:
+            reasons.append('the stored parameter covariance (tuna_sim/param_covariance.py) was '
+                           'computed at other values of ' + ', '.join(stale) + ': rerun '
+                           'scripts/calibrate_sim.py --uncertainty --write')
     if reasons:
         print('error: ' + '; '.join(reasons), file=sys.stderr)
         return 2
@@ -185,12 +196,20 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     t1 = time.monotonic()
     done = False
     try:
-        rows = sweep.run_grid(freqs, lags, cfg, progress=sweep.progress_bar(sys.stderr),
-                              executor=executor)
+        if table is None:
+            rows = sweep.run_grid(freqs, lags, cfg, progress=sweep.progress_bar(sys.stderr),
+                                  executor=executor)
+        else:
+            rows = uncertainty.sweep_with_bands(freqs, lags, cfg, table, a.uncertainty,
+                                                a.uncertainty_seed, executor=executor,
+                                                progress=sweep.progress_bar(sys.stderr))
         done = True
     finally:
         executor.close(cancel=not done)
-    sweep.write_csv(rows, a.out)
+    if table is None:
+        sweep.write_csv(rows, a.out)
+    else:
+        uncertainty.write_csv(rows, a.out)
     start = 'loading the compiled kernels' if a.executor == 'local' else 'connecting to Ray'
     print(f'{len(rows)} cells ({a.joints} joints, {a.env}, {a.fin} fin) in '
           f'{time.monotonic() - t1:.2f} s wall on {executor.describe()} (after '
@@ -312,6 +331,12 @@ def build_parser() -> argparse.ArgumentParser:
                     'many cells at once')
     from .executor_cli import add_arguments as add_executor_arguments
     add_executor_arguments(sw, 'cells')
+    sw.add_argument('--uncertainty', type=int, nargs='?', const=16, default=None, metavar='N',
+                    help='also run every cell at N draws (default 16) of the calibrated '
+                    'parameters\' stored covariance; CSV gains speed_mps_{mean,std,p5,p95} '
+                    'and tank_speed_mps_{...} over the draws (docs/calibration.md)')
+    sw.add_argument('--uncertainty-seed', type=int, default=0,
+                    help='seed of the parameter draws (default 0)')
     sw.add_argument('--out', required=True, help='CSV file')
     sw.add_argument('--plot', action='store_true', help='also write FILE.png (matplotlib)')
     sw.set_defaults(func=cmd_sweep)
