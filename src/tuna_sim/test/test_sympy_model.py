@@ -11,6 +11,7 @@ and random gaits (EM voltages in either drive mode; ideal joints on a travelling
 random time, frequency, lag and amplitudes). One derivation per (environment, fin) per module.
 """
 
+from dataclasses import replace
 import functools
 from typing import Tuple
 
@@ -21,15 +22,25 @@ from tuna_sim import fastmodel
 from tuna_sim.joints import travelling_wave
 from tuna_sim.kane_sympy import derive, derive_fish, state_derivative, SymbolicFish
 from tuna_sim.model import ChainModel
-from tuna_sim.params import FishParams, PivotParams
+from tuna_sim.params import DisturbanceParams, FishParams, PivotParams
 from tuna_sim.simulator import FishSimulator
 
 PARAMS = FishParams(disturbance=DIST, pivot=PivotParams(damping=0.01, inertia=0.005))
+# Five joints: the disturbances as scalars (DIST has three per-joint values).
+DIST5 = DisturbanceParams(offset_torque=-0.015, extra_viscous=0.003, extra_coulomb=0.002,
+                          heating=True, speedup=10.0)
+
+
+def _fish(fin: str, env: str, n: int = 3) -> Tuple[FishParams, SymbolicFish]:
+    """The parameters and their derivation, one per (fin, env, n) per module."""
+    return _derived(fin, env, n)
 
 
 @functools.lru_cache(maxsize=None)
-def _fish(fin: str, env: str) -> Tuple[FishParams, SymbolicFish]:
+def _derived(fin: str, env: str, n: int) -> Tuple[FishParams, SymbolicFish]:
     params = PARAMS.with_fin_joint(fin)
+    if n != 3:
+        params = replace(params, disturbance=DIST5).with_n_joints(n)
     return params, derive_fish(params, env)
 
 
@@ -53,22 +64,25 @@ def _err(got: np.ndarray, ref: np.ndarray, scale: np.ndarray, blocks: list) -> f
     return worst
 
 
-# Measured (n = 3, 20 states per case, 10 cases): the numpy simulator and the kernel agree
-# with the symbolic derivation to 3.8e-14 at worst of each block's largest term (the joint
-# accelerations, where M's condition number ~2e4 amplifies round-off; the momentum rates
-# 1e-15 .. 1.5e-14 of their summed terms); the bound is 4x that. A law off by 1e-12
+# Measured (20 states per case, 12 cases, n = 3 and 5): the numpy simulator and the kernel
+# agree with the symbolic derivation to 4.2e-14 at worst of each block's largest term (the
+# joint accelerations, where M's condition number ~2e4 amplifies round-off; the momentum
+# rates 1e-15 .. 1.5e-14 of their summed terms); the bound is 3.6x that. A law off by 1e-12
 # relative, or a sign, fails.
 RHS_TOL = 1.5e-13
 
 
-@pytest.mark.parametrize('env', ['water', 'air-pivot'])
-@pytest.mark.parametrize('joints,mode,fin', [('em', 'cruise', 'rigid'), ('em', 'burst', 'rigid'),
-                                             ('em', 'cruise', 'passive'),
-                                             ('ideal', 'cruise', 'rigid'),
-                                             ('ideal', 'cruise', 'passive')])
+CASES = [(env, joints, mode, fin, 3) for env in ('water', 'air-pivot')
+         for joints, mode, fin in (('em', 'cruise', 'rigid'), ('em', 'burst', 'rigid'),
+                                   ('em', 'cruise', 'passive'), ('ideal', 'cruise', 'rigid'),
+                                   ('ideal', 'cruise', 'passive'))]
+CASES += [('water', 'em', 'burst', 'passive', 5), ('water', 'ideal', 'cruise', 'passive', 5)]
+
+
+@pytest.mark.parametrize('env,joints,mode,fin,n', CASES)
 def test_state_derivative_matches_the_symbolic_model(env: str, joints: str, mode: str,
-                                                     fin: str) -> None:
-    params, fish = _fish(fin, env)
+                                                     fin: str, n: int) -> None:
+    params, fish = _fish(fin, env, n)
     sim = FishSimulator(params, joints=joints, env=env, kernel=False)
     ker = FishSimulator(params, joints=joints, env=env, kernel=True)
     sim.em.set_mode(mode)
@@ -77,8 +91,9 @@ def test_state_derivative_matches_the_symbolic_model(env: str, joints: str, mode
     if env != "water":
         assert abs(fish.pivot_d - sim._pivot_d) < 1e-15
     blocks = _blocks(sim)
-    rng = np.random.default_rng(len(env) + 3 * len(joints) + 5 * len(mode) + 7 * len(fin))
+    rng = np.random.default_rng(len(env) + 3 * len(joints) + 5 * len(mode) + 7 * len(fin) + n)
     nr, nb = sim._nr, sim._nb
+    assert sim.n == n
     worst_np = worst_k = 0.0
     yaw = []
     for _ in range(20):

@@ -169,27 +169,39 @@ class SymbolicFish:
         self.pivot_d = pivot_d
         self._f = fns
 
+    def at_q(self, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M(q) (nq, nq), r_c(q) (2,), dr_c/dq (2, nq)) in one evaluation."""
+        mm, com, jac = self._f['q'](*q)
+        return (np.array(mm, dtype=float), np.array(com, dtype=float).ravel(),
+                np.array(jac, dtype=float))
+
+    def at_qu(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray
+              ) -> Tuple[np.ndarray, np.ndarray]:
+        """(F(q, qdot, tau) (nq,), dp/dq (nb, nq)) in one evaluation."""
+        fo, dpq = self._f['qu'](*q, *u, *tau)
+        return np.array(fo, dtype=float).ravel(), np.array(dpq, dtype=float)
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) (nq, nq) of Lagrange's equations M qddot = F."""
-        return np.array(self._f['mass'](*q), dtype=float)
+        return self.at_q(q)[0]
 
     def forcing(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """F(q, qdot, tau) (nq,): every term of Lagrange's equations but M qddot."""
-        return np.array(self._f['forcing'](*q, *u, *tau), dtype=float).ravel()
+        return self.at_qu(q, u, tau)[0]
 
     def momentum_jacobians(self, q: np.ndarray, u: np.ndarray
                            ) -> Tuple[np.ndarray, np.ndarray]:
-        """(dp/dq (nb, nq), dp/dqdot (nb, nq)) of the base momenta p = dT/dqdot_base."""
-        return (np.array(self._f['dp_dq'](*q, *u), dtype=float),
-                np.array(self._f['dp_du'](*q), dtype=float))
+        """(dp/dq (nb, nq), dp/dqdot (nb, nq)) of the base momenta p = dT/dqdot_base;
+        dp/dqdot is the base rows of M."""
+        return self.at_qu(q, u, np.zeros(self.n))[1], self.at_q(q)[0][:self.nb]
 
     def com(self, q: np.ndarray) -> np.ndarray:
         """Rigid-body centre of mass (world, m)."""
-        return np.array(self._f['com'](*q), dtype=float).ravel()
+        return self.at_q(q)[1]
 
     def com_jacobian(self, q: np.ndarray) -> np.ndarray:
         """d r_c / dq (2, nq)."""
-        return np.array(self._f['com_jac'](*q), dtype=float)
+        return self.at_q(q)[2]
 
 
 def _c(value: float) -> sp.Float:
@@ -316,19 +328,14 @@ def derive_fish(params: FishParams, env: str = 'water') -> SymbolicFish:
         gen[0, 0] += -_c(pv.damping) * us[0]
     mom = sp.Matrix([kin]).jacobian(uv).T
     mm = mom.jacobian(uv)
-    fo = gen + sp.Matrix([kin]).jacobian(qv).T - mom.jacobian(qv) * uv
+    dpq = mom.jacobian(qv)
+    fo = gen + sp.Matrix([kin]).jacobian(qv).T - dpq * uv
     com = sum((m * c for m, c in zip(mass, centres)), sp.zeros(2, 1)) / mtot
-    mb = mom[:nbase, 0]
-
-    def fn(args: list, expr: sp.Matrix) -> Callable[..., np.ndarray]:
-        return sp.lambdify(args, expr, 'numpy', cse=True)
+    # Two functions (one common-subexpression pass each): of q, and of (q, qdot, tau).
     fns = {
-        'mass': fn(list(qs), mm),
-        'forcing': fn(list(qs) + list(us) + list(tau), fo),
-        'dp_dq': fn(list(qs) + list(us), mb.jacobian(qv)),
-        'dp_du': fn(list(qs), mb.jacobian(uv)),
-        'com': fn(list(qs), com),
-        'com_jac': fn(list(qs), com.jacobian(qv)),
+        'q': sp.lambdify(list(qs), [mm, com, com.jacobian(qv)], 'numpy', cse=True),
+        'qu': sp.lambdify(list(qs) + list(us) + list(tau), [fo, dpq[:nbase, :]], 'numpy',
+                          cse=True),
     }
     return SymbolicFish(n, nf, water, pivot_d, fns)
 
@@ -429,12 +436,13 @@ def state_derivative(fish: SymbolicFish, params: FishParams, y: np.ndarray, join
     if fish.water:
         q[2] = y[2]
         q[0:2] = np.asarray(y[0:2]) - fish.com(q)       # r_c(q) = (x, y) + r_c(0, 0, ...)
+        # (M and dr_c/dq do not depend on the head's position; evaluated again below.)
     else:
         q[0] = y[0]
-    dp_dq, dp_du = fish.momentum_jacobians(q, u)        # dp_du does not depend on u
+    mm, com, com_jac = fish.at_q(q)
+    dp_du = mm[:nb]                                      # p = dT/dqdot_base = M[base] qdot
     p = np.asarray(y[nr:nr + nb], dtype=float)
     u[:nb] = np.linalg.solve(dp_du[:, :nb], p - dp_du[:, nb:] @ u[nb:])
-    dp_dq = fish.momentum_jacobians(q, u)[0]
     tau = np.zeros(n)
     didt = np.zeros(n)
     dtemp = np.zeros(n)
@@ -444,8 +452,7 @@ def state_derivative(fish: SymbolicFish, params: FishParams, y: np.ndarray, join
         for k in range(n):
             tau[k], didt[k], dtemp[k] = em_joint(params, mode, k, q[nb + k], u[nb + k],
                                                  cur[k], volts[k], temp[k])
-    mm = fish.mass_matrix(q)
-    fo = fish.forcing(q, u, tau)
+    fo, dp_dq = fish.at_qu(q, u, tau)
     if ideal:
         free = np.r_[0:nb, nb + n:nq]
         pres = np.arange(nb, nb + n)
@@ -457,7 +464,7 @@ def state_derivative(fish: SymbolicFish, params: FishParams, y: np.ndarray, join
         qdd = np.linalg.solve(mm, fo)
     dy = np.empty(2 * nr + (0 if ideal else 2 * n))
     if fish.water:
-        dy[0:2] = fish.com_jacobian(q) @ u
+        dy[0:2] = com_jac @ u
         dy[2] = u[2]
     else:
         dy[0] = u[0]
