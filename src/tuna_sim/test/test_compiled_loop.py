@@ -53,3 +53,18 @@ def test_other_loops_are_refused() -> None:
         assert not compiled_loop.supported(cfg)
         with pytest.raises(ValueError):
             compiled_loop.simulate_batch([(3.0, 0.3)], cfg)
+
+
+def test_a_diverging_cell_is_refused_not_run() -> None:
+    # Six joints on the three-joint fish's gains: the closed loop diverges and the Hall
+    # readings turn NaN, where the Python cores go stale (0 V); the compiled loop stops
+    # and refuses the batch (tuna_sim.batch then runs it on the Python cores).
+    from tuna_sim.params import FishParams
+    cfg = sweep.SweepConfig(duration=1.5, joints='em', controller_mode='closed_loop',
+                            amplitudes=(0.26, 0.26, 0.24, 0.2, 0.16, 0.12),
+                            params=FishParams().with_n_joints(6))
+    ref = sweep.simulate(3.0, 0.3, cfg)
+    assert not np.all(np.isfinite(ref['theta']))
+    with pytest.raises(ValueError, match='not finite'):
+        compiled_loop.simulate_batch([(3.0, 0.3)], cfg)
+    _assert_same([ref], batch.simulate_batch([(3.0, 0.3)], cfg))

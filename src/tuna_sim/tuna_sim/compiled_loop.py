@@ -141,6 +141,8 @@ def _estimate(p, cy):
         b[i] = 0.0 + cy[9 + i]
         for j in range(3):
             m[i, j] = 0.0 + cy[3 * i + j]
+    if not np.all(np.isfinite(m)):
+        return 0.0, np.nan, np.nan, False   # numpy's cond is NaN there: no solve
     if not np.linalg.cond(m) < 1e8:
         return 0.0, np.nan, np.nan, False
     coef = np.linalg.solve(m, b)
@@ -265,7 +267,9 @@ def _corrector_update(p, cs, qj, jac, last_r, last_y, cpf, cpr, cpi, n, t):
 def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, queue, nq,
           noise, y, v_prev, energy, ksim, k0, steps, period_ns, delay_ns, n1, n2, h, n, water, bt,
           sc, em, jt, nb, nr, passive, t_out, obs, theta, fin, en, current, volts):
-    """Control steps k0 .. steps - 1 of one cell (state arrays updated in place)."""
+    """Control steps k0 .. steps - 1 of one cell (state arrays updated in place). Returns -1,
+    or the step at which a reading or reference was not finite: the Python cores then go
+    stale (0 V), which this loop does not do, so the caller must not use the run."""
     dummy = np.zeros(n)
     angles = np.empty(n)
     ref_a = np.empty(n)
@@ -284,6 +288,8 @@ def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, 
         # Hall readings of the state at t_k.
         for j in range(n):
             angles[j] = res * np.rint((y[nb + j] + sigma * noise[k - k0, j]) / res)
+            if not math.isfinite(angles[j]):
+                return k
         # --- gait pipeline: CPG step, due estimates, corrector update and smoothing.
         r_max = p[_TRMAX]
         ra = 0.0
@@ -346,6 +352,11 @@ def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, 
             w = 2.0 * math.pi * ref_f[i]
             ref_a[i] = ref_a[i] + c_re * sn + c_im * co
             ref_v[i] = ref_v[i] + w * (c_re * co - c_im * sn)
+        for i in range(n):
+            if not (math.isfinite(ref_a[i]) and math.isfinite(ref_v[i])
+                    and math.isfinite(ref_f[i]) and math.isfinite(ref_r[i])
+                    and math.isfinite(ref_x[i]) and math.isfinite(ref_phi[i])):
+                return k
         # --- joint controllers.
         t = t_ns * 1e-9
         for j in range(n):
@@ -425,19 +436,22 @@ def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, 
         if passive:
             fin[k] = y[nr - 1]
         en[k] = energy[0]
+    return -1
 
 
 def _run_cells(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, queue,
                nq, noise, y, v_prev, energy, ksim, k0, steps, period_ns, delay_ns, n1, n2, h,
                n, water, bt, sc, em, jt, nb, nr, passive, t_out, obs, theta, fin, en, current,
-               volts):
-    """:func:`_cell` for every cell (first axis of each array but the shared ones)."""
+               volts, status):
+    """:func:`_cell` for every cell (first axis of each array but the shared ones); its
+    return value in status[c]."""
     for c in prange(y.shape[0]):
-        _cell(p[c], cpf, cpr, cpi, s[c], tr[c], tx[c], cs[c], qj[c], jac[c], last_r[c],
-              last_y[c], cj[c], ec[c], es[c], queue[c], nq[c], noise[c], y[c], v_prev[c],
-              energy[c], ksim, k0, steps, period_ns, delay_ns, n1, n2, h, n, water, bt, sc,
-              em[c], jt[c], nb, nr, passive, t_out[c], obs[c], theta[c], fin[c], en[c],
-              current[c], volts[c])
+        status[c] = _cell(
+            p[c], cpf, cpr, cpi, s[c], tr[c], tx[c], cs[c], qj[c], jac[c], last_r[c],
+            last_y[c], cj[c], ec[c], es[c], queue[c], nq[c], noise[c], y[c], v_prev[c],
+            energy[c], ksim, k0, steps, period_ns, delay_ns, n1, n2, h, n, water, bt, sc,
+            em[c], jt[c], nb, nr, passive, t_out[c], obs[c], theta[c], fin[c], en[c],
+            current[c], volts[c])
 
 
 run_cells = njit(**_JIT)(_run_cells)
@@ -603,6 +617,7 @@ def simulate_batch(cells: Sequence[Tuple[float, float]], cfg, parallel: bool = F
         queue = np.zeros((cn, _QUEUE, 5))
         nq = np.zeros((cn, 1), dtype=np.int64)
         kernel = run_cells_parallel if parallel else run_cells
+        status = np.full(cn, -1, dtype=np.int64)
         kernel(stacked('p'), first['cpf'], first['cpr'], first['cpi'], stacked('s'),
                stacked('tr'), stacked('tx'), stacked('cs'), stacked('qj'), stacked('jac'),
                np.zeros((cn, 2 * n)), np.zeros((cn, 2 * n)), stacked('cj'), stacked('ec'),
@@ -610,7 +625,12 @@ def simulate_batch(cells: Sequence[Tuple[float, float]], cfg, parallel: bool = F
                stacked('energy'), int(sim0._k), 1, steps, period_ns, int(first['delay_ns']),
                n1, n2, sim0.dt, n, nb == 3, sim0._k_bt, sim0._k_sc, stacked('em'),
                stacked('jt'), nb, nr, bool(sim0.passive_fin), t, obs, theta, fin, en,
-               current, volts)
+               current, volts, status)
+        bad = np.nonzero(status >= 0)[0]
+        if bad.size:
+            c = int(bad[0])
+            raise ValueError('cell %r: a reading or reference is not finite at step %d (the '
+                             'Python cores go stale there)' % (cells[c], int(status[c])))
     return [{'t': t[c], 'obs': obs[c], 'theta': theta[c], 'fin': fin[c], 'energy': en[c],
              'current': current[c], 'volts': volts[c], 'mass': np.array(sim.model.total_mass),
              'body_length': np.array(float(np.sum(sim.model.length)))}
