@@ -5,6 +5,8 @@
     scripts/with-env python scripts/calibrate_sim.py [--quick] --crossval [--crossval-free]
     scripts/with-env python scripts/calibrate_sim.py [--quick] --identify
     scripts/with-env python scripts/calibrate_sim.py [--coil] [--coil-sensitivity]
+    scripts/with-env python scripts/calibrate_sim.py [--quick] --uncertainty [--write]
+        [--bootstrap N] [--bootstrap-seed S]
 
 Stages (each a bounded least-squares fit with scipy.optimize.least_squares, trust-region
 reflective, finite-difference Jacobian):
@@ -83,6 +85,14 @@ and every split of the out-of-sample checks picks its own grid value from it
 Identifiability (``--identify``, only this): the in-sample MAE / RMS with the bearing damping
 (Table II) or the Coulomb term (Table III) held at a range of values and the others
 refitted, and the three-parameter joint fit from four starts.
+
+Uncertainty (``--uncertainty``, only this; issue 16 item 5, :mod:`tuna_sim.uncertainty`):
+each stage's central-difference Jacobian at the stored values, its covariance s^2 (J^T J)^-1
+(residual variance from the 12 cells; Fig. 17's residuals are divided by their tolerances,
+known sigma), the condition number and least determined combination with every parameter
+free, then with the held ones held (:data:`UNCERTAINTY_STAGES`); ``--write`` stores the
+last as tuna_sim/param_covariance.py, which ``tuna sweep --uncertainty`` draws from.
+``--bootstrap N`` also refits the stored parametrisation on N resamples of the cells.
 
 Prints the start values, the fitted values, the residuals and the figures before/after.
 The fitted values are stored by hand as the defaults in tuna_sim/params.py.
@@ -758,6 +768,33 @@ def run_uncertainty(params: FishParams, pivot_duration: float, write: bool) -> N
         print('written: %s' % os.path.normpath(COVARIANCE_PATH))
 
 
+def run_bootstrap(params: FishParams, pivot_duration: float, n: int, seed: int) -> None:
+    """``--bootstrap N``: the stored parametrisation of stages (a) and (d) (turntable inertia;
+    joint viscous friction with k0 and the Coulomb term held) refitted on N resamples of the
+    12 cells with replacement (tuna_sim.uncertainty.bootstrap_indices), from the stored
+    values; the spread of the refits beside the Jacobian's standard deviation."""
+    from tuna_sim import uncertainty as unc
+    idx = unc.bootstrap_indices(12, n, seed)
+    for stage, name, bounds, step in (('pivot', 'pivot.inertia', PIVOT_BOUNDS, 5e-4),
+                                      ('joint', 'joint.viscous', PROTO_BOUNDS, 0.0037)):
+        lo, hi = bounds[0][1 if stage == 'joint' else 0], bounds[1][1 if stage == 'joint' else 0]
+        res = stage_residuals(params, stage, pivot_duration)
+        x0 = unc.get_value(params, name)
+        t0 = time.perf_counter()
+        fits = []
+        for k, sel in enumerate(idx):
+            sol = least_squares(lambda x: res({name: x[0]})[sel], [x0], bounds=([lo], [hi]),
+                                x_scale=[abs(x0)], diff_step=[step / abs(x0)], xtol=1e-3,
+                                ftol=1e-4, max_nfev=20)
+            fits.append(float(sol.x[0]))
+            print('  %s resample %d (%d distinct cells): %.5g (%d evaluations)'
+                  % (name, k, np.unique(sel).size, fits[-1], sol.nfev), flush=True)
+        print('%s bootstrap over cells (%d resamples, seed %d, %.0f s): mean %.5g, sd %.3g, '
+              'range %.5g .. %.5g' % (name, n, seed, time.perf_counter() - t0,
+                                      float(np.mean(fits)), float(np.std(fits, ddof=1)),
+                                      min(fits), max(fits)), flush=True)
+
+
 def _covariance_source(names: Sequence[str], at: Sequence[float], cov: np.ndarray,
                        pivot_duration: float) -> str:
     rows = ',\n'.join('    (%s)' % ', '.join('%.6e' % v for v in row) for row in cov)
@@ -814,6 +851,10 @@ def main() -> int:
     ap.add_argument('--uncertainty', action='store_true',
                     help='only the parameter covariance of stages a, b, d from their Jacobians '
                     'at the stored values (and with every parameter free: identifiability)')
+    ap.add_argument('--bootstrap', type=int, default=0, metavar='N',
+                    help='with --uncertainty: also refit stages a and d on N resamples of the '
+                    'cells (about 1-2 min per Table III resample)')
+    ap.add_argument('--bootstrap-seed', type=int, default=0)
     ap.add_argument('--write', action='store_true',
                     help='with --uncertainty: write tuna_sim/param_covariance.py')
     ap.add_argument('--table3-held', action='store_true',
@@ -832,6 +873,8 @@ def main() -> int:
         return 0
     if a.uncertainty:
         run_uncertainty(defaults, pdur, a.write)
+        if a.bootstrap:
+            run_bootstrap(defaults, pdur, a.bootstrap, a.bootstrap_seed)
         print('\nruntime %.1f s' % (time.perf_counter() - t_start))
         return 0
     if a.crossval or a.identify:

@@ -162,3 +162,11 @@ def test_stale_table_refused():
     cfg = replace(CFG, params=unc.with_values(FishParams(), {table.names[0]: 0.5}))
     with pytest.raises(ValueError, match='other values'):
         unc.sweep_with_bands([3.0], [0.3], cfg, table, 3, workers=1)
+
+
+def test_bootstrap_indices_seeded_with_replacement():
+    a = unc.bootstrap_indices(12, 50, seed=2)
+    assert a.shape == (50, 12) and a.min() >= 0 and a.max() <= 11
+    assert np.array_equal(a, unc.bootstrap_indices(12, 50, seed=2))
+    assert any(np.unique(row).size < 12 for row in a)         # with replacement
+    assert all(np.unique(row).size >= 2 for row in unc.bootstrap_indices(2, 50, seed=0))

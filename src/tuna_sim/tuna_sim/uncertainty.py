@@ -129,6 +129,21 @@ def covariance(jac: np.ndarray, residuals: np.ndarray, sigma: Optional[float] = 
                          known_sigma=sigma is not None)
 
 
+def bootstrap_indices(m: int, n: int, seed: int = 0) -> np.ndarray:
+    """n resamples (n, m) of the indices 0 .. m - 1 with replacement (a case bootstrap over
+    m cells), numpy Generator(PCG64(seed)); a resample of fewer than two distinct cells is
+    drawn again."""
+    if m < 2 or n < 1:
+        raise ValueError('a bootstrap needs m >= 2 cells and n >= 1 resamples')
+    rng = np.random.Generator(np.random.PCG64(seed))
+    out = []
+    while len(out) < n:
+        idx = rng.integers(0, m, m)
+        if np.unique(idx).size >= 2:
+            out.append(np.sort(idx))
+    return np.array(out)
+
+
 def sqrt_psd(cov: np.ndarray) -> np.ndarray:
     """Symmetric square root L (L L = C) of a positive semi-definite covariance; refuses a
     matrix that is not symmetric or has an eigenvalue below -1e-12 of its largest."""
