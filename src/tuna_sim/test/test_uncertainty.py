@@ -113,8 +113,10 @@ def test_stored_table_is_at_the_stored_defaults():
     assert table.cov.shape == (len(table.names),) * 2
     assert table.stale(FishParams()) == {}
     assert np.all(np.diag(table.cov) > 0.0)
-    moved = unc.with_values(FishParams(), {'joint.viscous': 0.05})
-    assert 'joint.viscous' in table.stale(moved) or 'joint.viscous' not in table.names
+    name = table.names[-1]
+    now = unc.get_value(FishParams(), name)
+    moved = unc.with_values(FishParams(), {name: now * 0.9})
+    assert table.stale(moved) == {name: (now, pytest.approx(now * 0.9))}
 
 
 def test_with_values_sets_named_fields():
