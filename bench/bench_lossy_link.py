@@ -17,19 +17,27 @@ It prints per seed the amplitude errors (% of the command) and the phase-lag err
 over the second half, as bench_board_closed_loop.py does on wall time, and the worst:
 
     scripts/with-env python bench/bench_lossy_link.py [--rate 0.01] [--seeds 3]
-        [--duration 16] [--loss both|telemetry|commands]
+        [--duration 16] [--loss both|telemetry|commands] [--min-update-rad R]
+
+``--min-update-rad`` sets the gait corrector's smallest step for a Broyden update of its
+Jacobian (tuna_cpg.swing_corrector; default 0.01 rad; a large value, e.g. 10, turns the
+secant updates off): over the lossy link those updates are what loses the gait
+(docs/control.md, *Lossy link*).
 """
 
 import argparse
+from dataclasses import replace
 import math
 import os
 import sys
+from typing import Optional
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_motion as bm  # noqa: E402
 from tuna_common import constants  # noqa: E402
+from tuna_cpg.swing_corrector import SwingCorrector  # noqa: E402
 from tuna_joint_control import protocol as p  # noqa: E402
 from tuna_sim.params import COMMAND_DELAY_S  # noqa: E402
 from tuna_sim.simulator import FishSimulator  # noqa: E402
@@ -43,9 +51,13 @@ def frame_loss(rate: float, msg_id: int) -> float:
     return 1.0 - (1.0 - rate) ** (p.PAYLOAD_LEN[msg_id] + p.HEADER_LEN + p.CHECK_LEN)
 
 
-def run(p_telemetry: float, p_command: float, duration: float, seed: int) -> tuple:
-    """One run; returns (amplitude errors %, lag errors pi, telemetry lost, frames lost)."""
+def run(p_telemetry: float, p_command: float, duration: float, seed: int,
+        min_update_rad: Optional[float] = None) -> tuple:
+    """One run; returns (amplitude errors %, lag errors pi, telemetry lost, frames lost).
+    min_update_rad: the corrector's Broyden threshold (None: its default)."""
     cfg, corr = bm.gait_corrected()
+    if min_update_rad is not None:
+        corr = SwingCorrector(replace(corr.config, min_update_rad=min_update_rad))
     sim = FishSimulator(bm._sim_params(constants.BUS_VOLTAGE_V, None, None), joints='em',
                         env='water', seed=seed, dt=0.001)
     stack = ControlStack.build(GAIT, 'closed_loop', 'fast', constants.BUS_VOLTAGE_V, sim.n,
@@ -105,21 +117,26 @@ def main() -> int:
     ap.add_argument('--seeds', type=int, default=3)
     ap.add_argument('--duration', type=float, default=16.0, help='s of each run')
     ap.add_argument('--loss', choices=('both', 'telemetry', 'commands'), default='both')
+    ap.add_argument('--min-update-rad', type=float, default=None,
+                    help="the gait corrector's Broyden threshold (default: its own, 0.01)")
     a = ap.parse_args()
     p_tel = frame_loss(a.rate, p.MSG_TELEMETRY) if a.loss != 'commands' else 0.0
     p_cmd = frame_loss(a.rate, p.MSG_COIL_COMMAND) if a.loss != 'telemetry' else 0.0
     print('byte-corruption rate %g: telemetry frames lost %.1f %%, command frames %.1f %%'
           % (a.rate, 100 * p_tel, 100 * p_cmd))
     worst_a = worst_l = 0.0
+    held = 0
     for seed in range(a.seeds):
-        amps, lags, tel, cmd = run(p_tel, p_cmd, a.duration, seed)
+        amps, lags, tel, cmd = run(p_tel, p_cmd, a.duration, seed, a.min_update_rad)
         worst_a = max(worst_a, max(abs(x) for x in amps))
         worst_l = max(worst_l, max(abs(x) for x in lags))
+        held += max(abs(x) for x in amps) <= 5.0 and max(abs(x) for x in lags) <= 0.02
         print('seed %d: amplitude errors %s %%, lag errors %s pi (telemetry lost %.1f %%, '
               '%d command frames lost)' % (seed, ' '.join('%+.1f' % x for x in amps),
                                            ' '.join('%+.3f' % x for x in lags), 100 * tel,
                                            cmd), flush=True)
-    print('worst over %d seeds: amplitude %.1f %%, lag %.3f pi' % (a.seeds, worst_a, worst_l))
+    print('worst over %d seeds: amplitude %.1f %%, lag %.3f pi; %d of %d within 5 %% and '
+          '0.02 pi' % (a.seeds, worst_a, worst_l, held, a.seeds))
     return 0
 
 
