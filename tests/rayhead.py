@@ -1,12 +1,14 @@
 """A Ray head of a test's (or a bench's) own on this machine: `ray start --head --block` on free
 loopback ports, 2 CPUs, a small object store, no dashboard, no usage statistics, its own
 --temp-dir, in a session of its own; stopped (SIGTERM, then SIGKILL) with every process of that
-session, whatever happened. Only the processes of that session are signalled.
+session, whatever happened (and by itself when the process that started it dies). Only the
+processes of that session are signalled.
 
 Ray binds to the node's IP address; RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 makes it take the
 loopback address instead (Ray's single-machine mode), so nothing of the test leaves 127.0.0.1.
 """
 
+import ctypes
 import os
 import secrets
 import signal
@@ -17,6 +19,7 @@ import time
 from typing import Dict, List, Optional
 
 RAY = os.path.join(os.path.dirname(sys.executable), 'ray')
+PR_SET_PDEATHSIG = 1   # linux/prctl.h
 LOCAL_ONLY = {'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER': '0', 'RAY_USAGE_STATS_ENABLED': '0'}
 # `ray start --block` drains its node for up to 30 s on SIGTERM (for Ray Serve) before it
 # stops its processes; a test head has nothing to drain.
@@ -82,7 +85,8 @@ class RayHead:
         t0 = time.monotonic()
         with open(self.log, 'w') as log:
             self.proc = subprocess.Popen(self.cmd, stdout=log, stderr=subprocess.STDOUT,
-                                         env=self.head_env, start_new_session=True)
+                                         env=self.head_env, start_new_session=True,
+                                         preexec_fn=_term_with_parent)
         try:
             self._wait_ready(t0)
         except BaseException:
@@ -141,6 +145,13 @@ class RayHead:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _term_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started it dies (the test or
+    bench killed outright), so that `ray start` stops its processes then too."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
 def _signal(pid: int, sig: int) -> None:
