@@ -280,6 +280,15 @@ def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, 
     ref_phi = np.empty(n)
     v_new = np.empty(n)
     presc = np.zeros((1, 3, n))
+    size = y.shape[0]
+    k1 = np.empty(size)
+    k2 = np.empty(size)
+    k3 = np.empty(size)
+    k4 = np.empty(size)
+    yt = np.empty(size)
+    work = fastmodel.workspace(n)
+    qo = np.empty(n + 4)
+    uo = np.empty(n + 4)
     res = p[_RES]
     sigma = p[_SIGMA]
     dt_c = period_ns * 1e-9
@@ -424,12 +433,15 @@ def _cell(p, cpf, cpr, cpi, s, tr, tx, cs, qj, jac, last_r, last_y, cj, ec, es, 
             vb = p[_SIMVBUS]
             v_new[j] = min(max(vv, -vb), vb)
         # --- physics over [t_k, t_k+1]: the previous command for n1 steps, then this one.
-        y[:] = fastmodel.integrate_command(y, n1, n2, h, n, water, bt, sc, em, jt, v_prev,
-                                           em, jt, v_new, presc, energy)
+        # As fastmodel.integrate_command, in place with this cell's scratch.
+        fastmodel.rk4_into(y, n1, h, n, water, False, bt, sc, em, jt, v_prev, presc, energy,
+                           k1, k2, k3, k4, yt, work)
+        fastmodel.rk4_into(y, n2, h, n, water, False, bt, sc, em, jt, v_new, presc, energy,
+                           k1, k2, k3, k4, yt, work)
         v_prev[:] = v_new
         ksim += n1 + n2
         t_out[k] = ksim * h
-        obs[k] = fastmodel.observe(y, n, water, False, bt, sc, dummy, dummy)
+        fastmodel.observe_into(y, n, water, False, bt, sc, dummy, dummy, qo, uo, work, obs[k])
         for j in range(n):
             theta[k, j] = y[nb + j]
             current[k, j] = y[2 * nr + j]

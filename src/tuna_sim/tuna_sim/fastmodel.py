@@ -527,13 +527,20 @@ def integrate(y, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energ
     input energy over the call (J), by the RK4 quadrature h/6 (P1 + 2 P2 + 2 P3 + P4).
     """
     size = y.shape[0]
-    k1 = np.empty(size)
-    k2 = np.empty(size)
-    k3 = np.empty(size)
-    k4 = np.empty(size)
-    yt = np.empty(size)
     yc = y.copy()
-    work = workspace(n)
+    rk4_into(yc, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energy,
+             np.empty(size), np.empty(size), np.empty(size), np.empty(size), np.empty(size),
+             workspace(n))
+    return yc
+
+
+@njit(**_JIT)
+def rk4_into(yc, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energy, k1, k2,
+             k3, k4, yt, work):
+    """:func:`integrate` in place on yc, with the caller's scratch (k1..k4, yt of the state's
+    size; work from :func:`workspace`): compiled loops that take many short steps
+    (tuna_sim.compiled_loop) allocate them once."""
+    size = yc.shape[0]
     for k in range(nsteps):
         i0 = 2 * k if ideal else 0
         i1 = 2 * k + 1 if ideal else 0
@@ -558,7 +565,6 @@ def integrate(y, nsteps, h, n, water, ideal, bt, sc, em, jt, volts, presc, energ
         energy[0] += (h / 6.0) * (p1 + 2.0 * (p2 + p3) + work[0][_W_PT, 0])
         for i in range(size):
             yc[i] += (h / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    return yc
 
 
 @njit(**_JIT)
@@ -646,12 +652,18 @@ def observe(y, n, water, ideal, bt, sc, th_p, thd_p):
     """Snapshot (10,): CoM x, y; head x, y, psi; head tip x, y; fin tip x, y; head speed
     along its heading (m, rad, m/s), world frame."""
     nq = _n_hinges(n, sc) + 3
-    nb = n + 2
-    q = np.empty(nq)
-    u = np.empty(nq)
-    ws, jr, mm, a3, mr = workspace(n)
-    _full(y, n, water, ideal, bt, sc, th_p, thd_p, q, u, jr, mm, ws, a3)
     out = np.empty(10)
+    observe_into(y, n, water, ideal, bt, sc, th_p, thd_p, np.empty(nq), np.empty(nq),
+                 workspace(n), out)
+    return out
+
+
+@njit(**_JIT)
+def observe_into(y, n, water, ideal, bt, sc, th_p, thd_p, q, u, work, out):
+    """:func:`observe` into out (10,), with the caller's scratch q, u (n + 4) and work."""
+    nb = n + 2
+    ws, jr, mm, a3, mr = work
+    _full(y, n, water, ideal, bt, sc, th_p, thd_p, q, u, jr, mm, ws, a3)
     c = ws[_W_C]
     s = ws[_W_S]
     # _kinematics ran with the head at the origin in water: shift by the head position.
@@ -676,7 +688,6 @@ def observe(y, n, water, ideal, bt, sc, th_p, thd_p):
     out[7] = ws[_W_RX, nb - 1] + shx - 0.5 * lf * c[nb - 1]
     out[8] = ws[_W_RY, nb - 1] + shy - 0.5 * lf * s[nb - 1]
     out[9] = c[0] * u[0] + s[0] * u[1]
-    return out
 
 
 @njit(**_JIT)
