@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 
 from conftest import ROOT, tuna
 import pytest
@@ -60,6 +61,35 @@ def test_optimize_on_ray_writes_the_local_trials_and_best(head, tmp_path):
     assert (ray / 'trials.csv').read_bytes() == (local / 'trials.csv').read_bytes()
     assert (ray / 'best.yaml').read_bytes() == (local / 'best.yaml').read_bytes()
     assert len((ray / 'trials.csv').read_text().splitlines()) == 7
+
+
+def test_ctrl_c_on_ray_fails_the_trials_under_way_and_keeps_the_rest(head, tmp_path):
+    """A terminal's Ctrl-C (SIGINT to the command's process group) during a study on the
+    head: the tasks under way are cancelled, their trials told failed, the outputs written."""
+    from conftest import TUNA
+    from test_optimize_cli import _rows, _told
+    out = tmp_path / 'cut'
+    args = OPTIMIZE[:7] + ('--trials', 400, '--batch', 4, '--executor', 'ray',
+                           '--ray-address', head.address, '--out', out)
+    proc = subprocess.Popen([TUNA, *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=head.env,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and len(_told(out)) < 8:
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130 and 'interrupted:' in err
+    rows = _rows(out / 'trials.csv')
+    assert 8 <= len(rows) < 400
+    assert {r['state'] for r in rows} <= {'COMPLETE', 'FAIL'}
+    assert all(r['error'] == 'interrupted' for r in rows if r['state'] == 'FAIL')
+    assert all(r['state'] == 'COMPLETE' for r in rows[:4])
 
 
 def test_a_ray_of_its_own_gives_the_same_csv(tmp_path):
