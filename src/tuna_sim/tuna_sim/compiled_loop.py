@@ -499,6 +499,8 @@ def _cell_state(cfg, sim, stack, period_ns: int) -> dict:
             why.append('a controller runs an offset PID or state not compiled here')
     if cor._f is None or cor._t_change is None or cor._last_r is not None:
         why.append('the corrector has no command')
+    if getattr(cor.config, 'min_det_ratio', 0.0) != 0.0:
+        why.append('the corrector\'s safeguarded Broyden update is not compiled here')
     if why:
         raise ValueError('; '.join(sorted(set(why))))
     c0 = stack.controllers[0]
