@@ -90,6 +90,14 @@ if [ ! -f install/.tuna-built ] || [ "$(cat install/.tuna-built)" != "$src_hash"
     say "colcon build failed (full log: log/colcon-build.txt)"
     exit 1
   fi
+  # The numba kernels into their caches beside the installed modules: else the first
+  # emulator or simulator of a fresh build compiles them for 10-30 s (tuna_sim/warm.py).
+  say "compiling the numba kernels"
+  if ! "$ROOT/scripts/with-env" python -m tuna_sim.warm > log/warm.txt 2>&1; then
+    cat log/warm.txt
+    say "compiling the numba kernels failed (log/warm.txt)"
+    exit 1
+  fi
   echo "$src_hash" > install/.tuna-built
 fi
 say "ready"
