@@ -52,12 +52,14 @@ def frame_loss(rate: float, msg_id: int) -> float:
 
 
 def run(p_telemetry: float, p_command: float, duration: float, seed: int,
-        min_update_rad: Optional[float] = None) -> tuple:
+        min_update_rad: Optional[float] = None, min_det_ratio: Optional[float] = None) -> tuple:
     """One run; returns (amplitude errors %, lag errors pi, telemetry lost, frames lost).
     min_update_rad: the corrector's Broyden threshold (None: its default)."""
     cfg, corr = bm.gait_corrected()
     if min_update_rad is not None:
         corr = SwingCorrector(replace(corr.config, min_update_rad=min_update_rad))
+    if min_det_ratio is not None:
+        corr = SwingCorrector(replace(corr.config, min_det_ratio=min_det_ratio))
     sim = FishSimulator(bm._sim_params(constants.BUS_VOLTAGE_V, None, None), joints='em',
                         env='water', seed=seed, dt=0.001)
     stack = ControlStack.build(GAIT, 'closed_loop', 'fast', constants.BUS_VOLTAGE_V, sim.n,
@@ -119,6 +121,8 @@ def main() -> int:
     ap.add_argument('--loss', choices=('both', 'telemetry', 'commands'), default='both')
     ap.add_argument('--min-update-rad', type=float, default=None,
                     help="the gait corrector's Broyden threshold (default: its own, 0.01)")
+    ap.add_argument('--min-det-ratio', type=float, default=None,
+                    help="the gait corrector's Broyden safeguard (default: its own)")
     a = ap.parse_args()
     p_tel = frame_loss(a.rate, p.MSG_TELEMETRY) if a.loss != 'commands' else 0.0
     p_cmd = frame_loss(a.rate, p.MSG_COIL_COMMAND) if a.loss != 'telemetry' else 0.0
@@ -127,7 +131,8 @@ def main() -> int:
     worst_a = worst_l = 0.0
     held = 0
     for seed in range(a.seeds):
-        amps, lags, tel, cmd = run(p_tel, p_cmd, a.duration, seed, a.min_update_rad)
+        amps, lags, tel, cmd = run(p_tel, p_cmd, a.duration, seed, a.min_update_rad,
+                                   a.min_det_ratio)
         worst_a = max(worst_a, max(abs(x) for x in amps))
         worst_l = max(worst_l, max(abs(x) for x in lags))
         held += max(abs(x) for x in amps) <= 5.0 and max(abs(x) for x in lags) <= 0.02

@@ -154,3 +154,28 @@ def test_priors_per_environment():
     assert jac[3.0] != PRIOR[3.0]
     with pytest.raises(ValueError, match='env must be one of'):
         priors('space')
+
+
+def test_the_safeguard_keeps_det_j_from_collapsing_and_leaves_good_updates_whole():
+    from tuna_cpg.swing_corrector import _secant_weight
+    rng = np.random.default_rng(7)
+    jac = np.array(J3)
+    dr = 0.05 * rng.standard_normal(6)
+    norm2 = float(dr @ dr)
+
+    def det_ratio(dy, ratio):
+        theta = _secant_weight(jac, dr, dy, norm2, ratio)
+        new = jac + theta * np.outer(dy - jac @ dr, dr) / norm2
+        return theta, np.linalg.det(new) / np.linalg.det(jac)
+
+    # A secant pair the plant could give (Dy = J' Dr, J' near J): the full update.
+    good = (jac * (1.0 + 0.1 * rng.standard_normal((6, 6)))) @ dr
+    assert det_ratio(good, 0.2)[0] == 1.0
+    # A noisy pair that reverses the response along Dr: the plain update turns det J's sign.
+    bad = -0.5 * (jac @ dr) + 0.01 * rng.standard_normal(6)
+    theta, ratio = det_ratio(bad, 0.0)
+    assert theta == 1.0 and ratio < 0.0
+    theta, ratio = det_ratio(bad, 0.2)
+    assert 0.0 < theta < 1.0 and ratio == pytest.approx(0.2, rel=1e-9)
+    with pytest.raises(ValueError, match='min_det_ratio'):
+        SwingCorrector(SwingCorrectorConfig(min_det_ratio=1.0))

@@ -30,7 +30,17 @@ J ~ dv(y) / dv(r). Once every joint has an estimate whose window began at least
 
 and refines J online by Broyden's rank-one secant update from the last two steps,
 
-  J <- J + (Dy - J Dr) Dr^T / (Dr^T Dr)        (only if |Dr| >= min_update_rad).
+  J <- J + theta (Dy - J Dr) Dr^T / (Dr^T Dr)  (only if |Dr| >= min_update_rad),
+
+with theta = 1 unless the update would shrink det J below min_det_ratio of itself or turn
+its sign (a safeguard after Powell's for Broyden's method): det J+ / det J = 1 + theta (tau -
+1) with tau = Dr^T J^-1 Dy / (Dr^T Dr), so for tau < min_det_ratio theta = (1 -
+min_det_ratio) / (1 - tau) holds the ratio at min_det_ratio. Noisy estimates (a lossy link
+thins their windows) otherwise can push J towards singular, and the Newton step then
+throws the correction to its bound. The defaults (min_update_rad 0.03, min_det_ratio 0.2)
+come from bench/bench_lossy_link.py: at 1 % corrupted bytes, 10 seeds of 16 s on simulated
+time, 9 within 5 % and 0.02 pi, worst 5.9 % and 0.008 pi (the plain update from 0.01 rad: 7,
+worst 52.9 % and 0.152 pi; min_det_ratio 0.2 alone: 8, 11.4 % and 0.050 pi).
 
 J starts from a prior (a per-frequency table, linear interpolation in f; identity if none)
 and, with d = 0, when the commanded frequency moves by more than frequency_tolerance_hz.
@@ -72,8 +82,9 @@ class SwingCorrectorConfig:
     settle_periods: swing periods (1/f) after a step before an estimate window may begin.
     max_correction_rad: bound on |c_i| (rad). smoothing_s: time constant (s) of the smoother
     between the correction and the servo reference. min_update_rad: smallest |Dr| (rad) used
-    for a Broyden update. frequency_tolerance_hz: a larger change of the commanded frequency
-    resets J to the prior. min_amplitude_rad: commanded amplitudes below it count as zero
+    for a Broyden update. min_det_ratio: the least det J+ / det J an update may leave (0: no
+    safeguard, the plain update). frequency_tolerance_hz: a larger change of the commanded
+    frequency resets J to the prior. min_amplitude_rad: commanded amplitudes below it count as zero
     (the joint is still corrected towards y_i = 0). prior: {frequency Hz: 2n x 2n nested
     list} Jacobian table (empty: identity). correction_prior: {frequency Hz: n complex}
     corrections P at the amplitudes nominal_amplitudes (rad) (empty: none).
@@ -90,7 +101,8 @@ class SwingCorrectorConfig:
     settle_periods: float = 1.0
     max_correction_rad: float = 0.8
     smoothing_s: float = 0.05
-    min_update_rad: float = 0.01
+    min_update_rad: float = 0.03
+    min_det_ratio: float = 0.2
     frequency_tolerance_hz: float = 0.05
     min_amplitude_rad: float = 0.005
     prior: Dict[float, list] = field(default_factory=dict)
@@ -118,10 +130,26 @@ class SwingCorrectorConfig:
             if np.shape(c) != (self.n_joints,) or not np.all(np.isfinite(c)):
                 reasons.append('correction_prior at %r Hz must be %r finite values'
                                % (f, self.n_joints))
+        if not (isinstance(self.min_det_ratio, (int, float))
+                and 0.0 <= self.min_det_ratio < 1.0):
+            reasons.append('min_det_ratio must be in [0, 1), got %r' % (self.min_det_ratio,))
         if self.correction_prior and (len(self.nominal_amplitudes) != self.n_joints
                                       or min(self.nominal_amplitudes) <= 0.0):
             reasons.append('nominal_amplitudes must be n values > 0')
         return reasons
+
+
+def _secant_weight(jac: np.ndarray, dr: np.ndarray, dy: np.ndarray, norm2: float,
+                   min_ratio: float) -> float:
+    """theta of the safeguarded Broyden update (module doc): 1, or the fraction that leaves
+    det J+ / det J = min_ratio where the full update would leave less."""
+    if min_ratio <= 0.0:
+        return 1.0
+    try:
+        tau = float(dr @ np.linalg.solve(jac, dy)) / norm2
+    except np.linalg.LinAlgError:
+        return 1.0
+    return 1.0 if tau >= min_ratio else (1.0 - min_ratio) / (1.0 - tau)
 
 
 @dataclass
@@ -301,7 +329,9 @@ class SwingCorrector:
             dr, dy = r - self._last_r, y - self._last_y
             norm2 = float(dr @ dr)
             if norm2 >= cfg.min_update_rad ** 2:
-                self._jac = self._jac + np.outer(dy - self._jac @ dr, dr) / norm2
+                self._jac = self._jac + _secant_weight(self._jac, dr, dy, norm2,
+                                                       cfg.min_det_ratio) * np.outer(
+                    dy - self._jac @ dr, dr) / norm2
         self._last_r, self._last_y = r, y
         err = complex_to_real(self._z) - y
         try:

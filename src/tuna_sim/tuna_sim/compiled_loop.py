@@ -51,8 +51,9 @@ _JIT = dict(cache=True, error_model='numpy')
 # Scalar parameters of a cell (P[c]).
 (_A, _W, _R0, _LAM, _TRMAX, _MAXSUB, _TF, _TLAG, _GAIN, _SETTLE, _MAXC, _SMOOTH, _MINUPD,
  _GAP, _KP, _KD, _FFV, _FFO, _FFA, _VBUS, _VTAU, _CSMOOTH, _RAMP, _JLIM, _MINAMP, _PKP,
- _PTI, _PLO, _PHI, _PTT, _EMINAMP, _EMINS, _EGAP, _SIMVBUS, _RES, _SIGMA, _PERIODS) = range(37)
-_N_P = 37
+ _PTI, _PLO, _PHI, _PTT, _EMINAMP, _EMINS, _EGAP, _SIMVBUS, _RES, _SIGMA, _PERIODS,
+ _MINDET) = range(38)
+_N_P = 38
 # Corrector scalars (CS[c]).
 _F, _TCH, _HAS_LAST, _UPD = range(4)
 # Per-joint controller state (CJ[c, j]).
@@ -240,7 +241,12 @@ def _corrector_update(p, cs, qj, jac, last_r, last_y, cpf, cpr, cpi, n, t):
         dy = y - last_y
         norm2 = np.dot(dr, dr)
         if norm2 >= p[_MINUPD] ** 2:
-            jac[:, :] = jac + np.outer(dy - np.dot(jac, dr), dr) / norm2
+            theta = 1.0   # SwingCorrector's safeguard (swing_corrector._secant_weight)
+            if p[_MINDET] > 0.0:
+                tau = np.dot(dr, np.linalg.solve(jac, dy)) / norm2
+                if tau < p[_MINDET]:
+                    theta = (1.0 - p[_MINDET]) / (1.0 - tau)
+            jac[:, :] = jac + theta * np.outer(dy - np.dot(jac, dr), dr) / norm2
     last_r[:] = r
     last_y[:] = y
     cs[_HAS_LAST] = 1.0
@@ -499,8 +505,6 @@ def _cell_state(cfg, sim, stack, period_ns: int) -> dict:
             why.append('a controller runs an offset PID or state not compiled here')
     if cor._f is None or cor._t_change is None or cor._last_r is not None:
         why.append('the corrector has no command')
-    if getattr(cor.config, 'min_det_ratio', 0.0) != 0.0:
-        why.append('the corrector\'s safeguarded Broyden update is not compiled here')
     if why:
         raise ValueError('; '.join(sorted(set(why))))
     c0 = stack.controllers[0]
@@ -513,7 +517,8 @@ def _cell_state(cfg, sim, stack, period_ns: int) -> dict:
             _TF: float(cpg._target_f), _TLAG: float(cpg._target_lag),
             _GAIN: cor.config.gain, _SETTLE: cor.config.settle_periods,
             _MAXC: cor.config.max_correction_rad, _SMOOTH: cor.config.smoothing_s,
-            _MINUPD: cor.config.min_update_rad, _GAP: cor.config.gap_periods,
+            _MINUPD: cor.config.min_update_rad, _MINDET: cor.config.min_det_ratio,
+            _GAP: cor.config.gap_periods,
             _KP: cc.servo.kp, _KD: cc.servo.kd, _FFV: cc.servo.ff_velocity,
             _FFO: cc.servo.ff_offset, _FFA: cc.servo.ff_accel, _VBUS: cc.bus_voltage,
             _VTAU: cc.velocity_filter_tau_s, _CSMOOTH: cc.correction_smoothing_s,
