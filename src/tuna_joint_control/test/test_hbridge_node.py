@@ -46,7 +46,12 @@ def rig(tmp_path):
     link = str(tmp_path / 'tty')
     emu = subprocess.Popen([sys.executable, '-m', 'tuna_sim.emulator', '--link', link],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    _wait(lambda: os.path.exists(link + '.ctl'), 30, what='the emulator')
+    try:
+        _wait(lambda: os.path.exists(link + '.ctl'), 30, what='the emulator')
+    except AssertionError:
+        emu.kill()   # not left running after a failed start
+        emu.wait()
+        raise
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'tuna_joint_control.hbridge_node', '--ros-args',
          '-r', '__ns:=/tuna', '-p', f'port:={link}', '-p', 'max_voltage:=6.0',
