@@ -83,7 +83,10 @@ def rig(tmp_path):
                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     end = time.monotonic() + 60
     while not os.path.exists(link + '.ctl'):
-        assert emu.poll() is None and time.monotonic() < end, 'the emulator did not come up'
+        if emu.poll() is not None or time.monotonic() > end:
+            emu.kill()   # not left running after a failed start
+            emu.wait()
+            raise AssertionError('the emulator did not come up')
         time.sleep(0.05)
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'tuna_joint_control.hbridge_node', '--ros-args',

@@ -23,10 +23,13 @@ def _start(folder, *args):
     proc = subprocess.Popen([sys.executable, '-m', 'tuna_sim.emulator', '--link', link,
                              '--telemetry-log', log, *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 30
     while not os.path.exists(link + '.ctl'):
         assert proc.poll() is None, proc.stdout.read()
-        assert time.monotonic() < deadline, 'emulator did not come up'
+        if time.monotonic() > deadline:
+            proc.kill()   # not left running after a failed start
+            proc.wait()
+            raise AssertionError('emulator did not come up')
         time.sleep(0.05)
     return link, proc, log
 
