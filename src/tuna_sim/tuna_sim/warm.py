@@ -17,7 +17,7 @@ def warm() -> float:
     """Call every cached kernel once; the wall time it took (s)."""
     t0 = time.monotonic()
     from tuna_cpg import cpg_kernel
-    from tuna_sim import sweep
+    from tuna_sim import batch, sweep
     from tuna_sim.params import FishParams
     from tuna_sim.simulator import FishSimulator
 
@@ -29,7 +29,10 @@ def warm() -> float:
         em.step_command(0.01, [0.0] * em.n, 'cruise', 0.002)
         ideal = FishSimulator(FishParams(), joints='ideal', env=env, dt=dt)
         ideal.step(dt, prescribed=lambda t, n=ideal.n: ([0.0] * n, [0.0] * n, [0.0] * n))
-    sweep.warm_up(sweep.SweepConfig())
+    for joints in ('ideal', 'em'):
+        cfg = sweep.SweepConfig(joints=joints)
+        sweep.warm_up(cfg)
+        batch.run_cells_batch([(3.0, 0.3)], sweep.replace(cfg, duration=0.04))
     return time.monotonic() - t0
 
 
