@@ -182,10 +182,10 @@ def test_the_check_fails_on_an_undeclared_import() -> None:
         assert any(f'<exec_depend>{key}</exec_depend> missing' in p
                    for p in _problems(sim, ros)), key
         sim.runtime.add(key)
-    sim.runtime.add('python3-scipy')
-    assert _problems(sim, ros) == ['tuna_sim: declares python3-scipy, which none of its '
+    sim.runtime.add('python3-websockets')
+    assert _problems(sim, ros) == ['tuna_sim: declares python3-websockets, which none of its '
                                    'modules imports']
-    sim.runtime.discard('python3-scipy')
+    sim.runtime.discard('python3-websockets')
 
 
 def test_downstream_test_imports_are_still_made() -> None:
@@ -269,7 +269,7 @@ def test_requirements_are_split_by_what_imports_them() -> None:
     assert not problems, '\n'.join(problems)
     # ... and the check can fail: a runtime import pinned only for the tests, and one that
     # only an extra's dependencies pin (requests comes with ray, it is not OPTIONAL).
-    assert _requirement_problems({'scipy': {'x.py'}}, run, 'requirements.txt', ros)
+    assert _requirement_problems({'hypothesis': {'x.py'}}, run, 'requirements.txt', ros)
     assert _requirement_problems({'requests': {'x.py'}}, {**run, **optional},
                                  'requirements.txt', ros)
 
