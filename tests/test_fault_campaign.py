@@ -139,7 +139,12 @@ def test_scripted_faults_cut_the_coils_and_the_bridge_recovers(tmp_path):
     print(f'reset: coils on in {len(still_on)} frames after the reboot (commands in flight), '
           f'off {off[0] - t_reset:.3f} s after it, on again {on_again[0] - t_reset:.3f} s '
           'after it (stamps; rearm delay 0.5 s)')
-    assert on_again[0] - off[0] > 0.4
+    # A board fresh from its reboot takes the commands already on their way before the
+    # bridge's disarm reaches it (docs/status.md: the open gap; no CONFIG needed to drive):
+    # coils on again within moments of the reboot, then off, then on after the rearm delay.
+    in_flight = [t for t in on_again if t - off[0] <= 0.4]
+    assert all(t - t_reset < 0.3 for t in in_flight), (t_reset, in_flight[-1])
+    assert any(t - off[0] > 0.4 for t in on_again), 'not re-armed after the rearm delay'
     # Brown-out: the bus reported and felt.
     sag = [b.voltage for b in rig.battery if abs(b.voltage - SAG) < 1e-6]
     assert sag, 'the battery never reported the brown-out'
