@@ -275,8 +275,11 @@ class Run:
         told = sorted(i for i, f in futures.items()
                       if f.done() and f.result().results and f.result().results[0].successful)
         # A lockstep run (simulator or board) that reached its end steps no more, so no
-        # command comes.
-        stepping = not simulated_time(self.cfg) or self.ended != 'duration'
+        # command comes; nor does one once the node standing for the fish is gone (no joint
+        # state, so no controller answers; the board's watchdog cuts its coils).
+        fish = 'hbridge' if self.cfg['backend'] == 'hbridge' else 'sim'
+        stepping = (not simulated_time(self.cfg) or self.ended != 'duration') \
+            and self.node_alive(fish)
         while stepping and time.monotonic() < deadline and not off >= set(told):
             time.sleep(0.01)
         missing = [i for i in range(1, n + 1) if i not in told
