@@ -5,9 +5,9 @@ run of every cell bit for bit (the CSV bytes too), serial and over numba's threa
 import numpy as np
 import pytest
 
-from tuna_sim import batch, compiled_loop, fastmodel, sweep
+from runs_equal import assert_runs_equal
+from tuna_sim import batch, compiled_loop, sweep
 
-pytestmark = pytest.mark.skipif(not fastmodel.AVAILABLE, reason='needs numba')
 
 # 2.5 s: past the corrector's first Newton steps and Broyden updates at 3-5 Hz (settle one
 # period after the command, then one step per estimate round).
@@ -20,19 +20,10 @@ def python_runs():
     return [sweep.simulate(f, lag, CFG) for f, lag in CELLS]
 
 
-def _assert_same(single, runs):
-    assert len(single) == len(runs)
-    for a, b in zip(single, runs):
-        assert set(a) == set(b)
-        for key in a:
-            assert a[key].shape == b[key].shape, key
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
-
-
 @pytest.mark.parametrize('parallel', [False, True])
 def test_compiled_closed_loop_is_the_python_cores_bit_for_bit(python_runs, parallel) -> None:
     runs = compiled_loop.simulate_batch(CELLS, CFG, parallel=parallel)
-    _assert_same(python_runs, runs)
+    assert_runs_equal(python_runs, runs)
     # The cells differ (a batch that gave every cell the first one's run would fail).
     assert not np.array_equal(runs[0]['volts'], runs[1]['volts'])
 
@@ -67,4 +58,4 @@ def test_a_diverging_cell_is_refused_not_run() -> None:
     assert not np.all(np.isfinite(ref['theta']))
     with pytest.raises(ValueError, match='not finite'):
         compiled_loop.simulate_batch([(3.0, 0.3)], cfg)
-    _assert_same([ref], batch.simulate_batch([(3.0, 0.3)], cfg))
+    assert_runs_equal([ref], batch.simulate_batch([(3.0, 0.3)], cfg))

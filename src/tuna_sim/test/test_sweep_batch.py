@@ -4,10 +4,10 @@ sweep gives them, bit for bit, serial and over numba's threads."""
 import numpy as np
 import pytest
 
+from runs_equal import assert_runs_equal
 from tuna_sim import batch, fastmodel, sweep
 from tuna_sim.params import FishParams
 
-pytestmark = pytest.mark.skipif(not fastmodel.AVAILABLE, reason='needs numba')
 
 # Cells that differ in frequency and lag, in an order that is not the grid's.
 CELLS = [(3.0, 0.3), (1.0, 0.0), (5.0, 0.5)]
@@ -18,23 +18,13 @@ def _csv(rows, path):
     return path.read_bytes()
 
 
-def _assert_runs_equal(single, batched):
-    assert len(single) == len(batched)
-    for a, b in zip(single, batched):
-        assert set(a) == set(b)
-        for key in a:
-            assert a[key].shape == b[key].shape, key
-            # Bit for bit: NaN only where the per-cell run has NaN.
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
-
-
 @pytest.mark.parametrize('parallel', [False, True])
 def test_em_closed_loop_batch_is_the_per_cell_sweep(parallel, tmp_path) -> None:
     # The sweep's closed loop: CPG, gait corrector, three controllers, Hall noise, latency.
     cfg = sweep.SweepConfig(duration=1.5, joints='em', controller_mode='closed_loop')
     single = [sweep.simulate(f, lag, cfg) for f, lag in CELLS]
     runs = batch.simulate_batch(CELLS, cfg, parallel=parallel)
-    _assert_runs_equal(single, runs)
+    assert_runs_equal(single, runs)
     # The cells really differ (a batch that gave every cell the first one's run would fail).
     assert not np.array_equal(runs[0]['theta'], runs[1]['theta'])
     rows = batch.run_cells_batch(CELLS, cfg, parallel=parallel)
@@ -47,17 +37,22 @@ def test_ideal_batch_is_the_per_cell_sweep(env, fin) -> None:
     cfg = sweep.SweepConfig(duration=1.0, env=env,
                             params=FishParams().with_fin_joint(fin))
     single = [sweep.simulate(f, lag, cfg) for f, lag in CELLS]
-    _assert_runs_equal(single, batch.simulate_batch(CELLS, cfg, parallel=True))
+    assert_runs_equal(single, batch.simulate_batch(CELLS, cfg, parallel=True))
 
 
 def test_em_open_loop_burst_and_delay_batch_is_the_per_cell_sweep() -> None:
     # Burst drive (both coils: other joint tables) and no command latency.
     cfg = sweep.SweepConfig(duration=0.6, joints='em', drive_mode='burst', command_delay=0.0)
     single = [sweep.simulate(f, lag, cfg) for f, lag in CELLS[:2]]
-    _assert_runs_equal(single, batch.simulate_batch(CELLS[:2], cfg))
+    assert_runs_equal(single, batch.simulate_batch(CELLS[:2], cfg))
 
 
 def test_one_cell_and_no_cell() -> None:
     cfg = sweep.SweepConfig(duration=0.3, joints='em')
-    _assert_runs_equal([sweep.simulate(2.0, 0.2, cfg)], batch.simulate_batch([(2.0, 0.2)], cfg))
+    assert_runs_equal([sweep.simulate(2.0, 0.2, cfg)], batch.simulate_batch([(2.0, 0.2)], cfg))
     assert batch.simulate_batch([], cfg) == []
+
+
+def test_the_compiled_kernels_are_there() -> None:
+    # numba is pinned in requirements.txt: without it the batches would test the fallback only.
+    assert fastmodel.AVAILABLE, 'numba is missing: make setup installs it'
